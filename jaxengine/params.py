@@ -209,8 +209,8 @@ class Combustion(eqx.Module):
         exhaust_pressure: pressure during the exhaust stroke, Pa.
         crankcase_pressure: pressure below the piston and behind the ring on
             down-strokes, Pa.
-        measured_pressure: optional measured trace, Pa, on a uniform grid over
-            [0, 720) deg from firing TDC; None uses the Wiebe model.
+        measured_pressure: optional measured trace, Pa, on a uniform grid of N points
+            over crank angle [-360, 360) deg (0 = firing TDC); None uses the Wiebe model.
     """
 
     compression_ratio: jax.Array = _leaf()

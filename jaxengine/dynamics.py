@@ -1,0 +1,241 @@
+"""Constrained Lagrangian dynamics of the crank train (seed eq 1) in minimal coordinates.
+
+The bodies (crank + flywheel, connecting rod, piston + pin) are placed by one explicit
+kinematic map from the generalised coordinates `q`: the joint constraints (crankpin
+revolute, pin revolute, piston in the bore) are solved in closed form inside the map, so
+`C(q(z)) = 0` holds identically and no multipliers or stabilisation are needed (see
+docs/design.md). Kinetic and potential energy are written once per body; the mass matrix
+and the velocity-product terms come from autodiff of the Lagrangian,
+
+    M(q) q'' = Q(q, q', t) + dT/dq - (d^2 T / dq' dq) q' - dV/dq,     M = d^2 T / dq'^2,
+
+and applied forces enter as generalised forces Q = sum J_p(q)^T F_p (virtual work) with
+J_p the Jacobian of the point p where F_p acts.
+
+Coordinates (SI), in this order; which ones are active is a static `Mechanism`:
+    phi      geometric crank angle, rad (from +y, counter-clockwise about +z)
+    lateral  piston skirt-axis lateral displacement at pin height, m (+x: thrust side)
+    tilt     piston tilt about the pin, rad (+: points above the pin move toward +x)
+    jx, jy   crank axis translation at the throw plane, m
+    ax, ay   crank axis tilts about x and y, rad (small)
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .params import Engine
+
+GRAVITY = 9.80665  # m/s^2, along -y
+
+ALL_COORDINATES = ("phi", "lateral", "tilt", "jx", "jy", "ax", "ay")
+
+
+class Mechanism(eqx.Module):
+    """Which degrees of freedom are modelled (static structure, not physics numbers).
+
+    Attributes:
+        secondary_motion: piston lateral displacement and tilt in the skirt clearance;
+            False keeps the piston on the bore axis (primary motion only).
+        journal_motion: crank axis translations and tilts in the main bearings; False
+            holds the crank axis fixed.
+    """
+
+    secondary_motion: bool = eqx.field(static=True, default=False)
+    journal_motion: bool = eqx.field(static=True, default=False)
+
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        names = ["phi"]
+        if self.secondary_motion:
+            names += ["lateral", "tilt"]
+        if self.journal_motion:
+            names += ["jx", "jy", "ax", "ay"]
+        return tuple(names)
+
+    @property
+    def size(self) -> int:
+        return len(self.coordinates)
+
+
+def unpack(mechanism: Mechanism, q: jax.Array) -> dict[str, jax.Array]:
+    """Named coordinates from the active-coordinate vector; inactive ones are 0."""
+    values = dict.fromkeys(ALL_COORDINATES, jnp.zeros((), q.dtype))
+    for i, name in enumerate(mechanism.coordinates):
+        values[name] = q[i]
+    return values
+
+
+def _rot(angle, vec):
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return jnp.stack([c * vec[0] - s * vec[1], s * vec[0] + c * vec[1]])
+
+
+def crank_axis(engine: Engine, c: dict) -> jax.Array:
+    """Crank axis (x, y) at the throw plane z = 0, m."""
+    return jnp.stack([engine.geometry.crank_offset + c["jx"], c["jy"]])
+
+
+def journal_centre(engine: Engine, c: dict, z) -> jax.Array:
+    """Crank axis (x, y) at axial position z [m]; small tilts: x += z ay, y -= z ax."""
+    return jnp.stack([engine.geometry.crank_offset + c["jx"] + z * c["ay"], c["jy"] - z * c["ax"]])
+
+
+def crankpin(engine: Engine, c: dict) -> jax.Array:
+    """Crankpin centre (x, y), m: axis + r (-sin phi, cos phi)."""
+    r = engine.geometry.crank_radius
+    return crank_axis(engine, c) + r * jnp.stack([-jnp.sin(c["phi"]), jnp.cos(c["phi"])])
+
+
+def gudgeon_pin(engine: Engine, c: dict) -> jax.Array:
+    """Gudgeon pin centre (x, y), m: x from the piston's lateral position and pin offset,
+    y from the conrod length constraint |pin - crankpin| = l (closed form, upper branch)."""
+    g = engine.geometry
+    cp = crankpin(engine, c)
+    x_pin = c["lateral"] + g.pin_offset
+    dx = x_pin - cp[0]
+    return jnp.stack([x_pin, cp[1] + jnp.sqrt(g.conrod_length**2 - dx**2)])
+
+
+def conrod_angle(engine: Engine, c: dict) -> jax.Array:
+    """Angle of the rod axis (big end -> small end) from +y, rad (positive toward -x)."""
+    d = gudgeon_pin(engine, c) - crankpin(engine, c)
+    return jnp.arctan2(-d[0], d[1])
+
+
+def piston_point(engine: Engine, c: dict, z, x_from_axis=0.0) -> jax.Array:
+    """A point of the piston at height z above the pin and x_from_axis from the piston
+    axis, m. The piston rotates about the pin by `tilt` (exact rotation)."""
+    local = jnp.stack([x_from_axis - engine.geometry.pin_offset, jnp.asarray(z)])
+    # tilt > 0 moves points above the pin toward +x: a clockwise rotation about +z
+    return gudgeon_pin(engine, c) + _rot(-c["tilt"], local)
+
+
+def crank_cg(engine: Engine, c: dict) -> jax.Array:
+    """Mass centre (x, y) of crank + flywheel, m: unbalance u = m * offset toward the pin."""
+    m = engine.masses
+    offset = m.crank_unbalance / m.crank_mass
+    axis = journal_centre(engine, c, m.crank_cg_position)
+    return axis + offset * jnp.stack([-jnp.sin(c["phi"]), jnp.cos(c["phi"])])
+
+
+def _point_coordinates(engine: Engine, mechanism: Mechanism, q):
+    """Mass-centre coordinates and body angles whose rates make up the translational and
+    planar kinetic energy, with their weights: T = sum_k w_k (d r_k/dt)^2 / 2.
+
+    Returns:
+        (r, w, heights): r the coordinates [m or rad], w the masses/inertias [kg or
+        kg m^2], heights the indices of the vertical coordinates (for gravity).
+    """
+    m = engine.masses
+    c = unpack(mechanism, q)
+    cp, pin = crankpin(engine, c), gudgeon_pin(engine, c)
+    rod_cg = cp + (m.conrod_cg_from_big_end / engine.geometry.conrod_length) * (pin - cp)
+    piston_cg = piston_point(engine, c, -m.piston_cg_below_pin)
+    r = jnp.concatenate(
+        [
+            rod_cg,
+            jnp.atleast_1d(conrod_angle(engine, c)),
+            piston_cg,
+            jnp.atleast_1d(-c["tilt"]),
+            crank_cg(engine, c),
+        ]
+    )
+    m_piston = m.piston + m.pin
+    w = jnp.stack(
+        [m.conrod, m.conrod, m.conrod_inertia, m_piston, m_piston, m.piston_inertia,
+         m.crank_mass, m.crank_mass]
+    )
+    return r, w
+
+
+_HEIGHTS = jnp.array([0, 1, 0, 0, 1, 0, 0, 1], dtype=bool)  # which entries of r are y
+
+
+def _rotor_kinetic(engine: Engine, mechanism: Mechanism, q, qd):
+    """Spin and tilt kinetic energy [J] of crank + flywheel about its mass centre.
+
+    Axisymmetric rotor with small tilts: T = I_t (ax'^2 + ay'^2)/2 + I_p (phi' + ax' ay)^2/2
+    (the cross term carries the gyroscopic coupling). I_p here is the polar inertia about
+    the mass centre: the unbalance's own m e^2 is in the translational part.
+    """
+    m = engine.masses
+    c, cd = unpack(mechanism, q), unpack(mechanism, qd)
+    offset = m.crank_unbalance / m.crank_mass
+    polar_about_cg = m.crank_inertia - m.crank_mass * offset**2
+    spin = cd["phi"] + cd["ax"] * c["ay"]
+    return 0.5 * (m.crank_tilt_inertia * (cd["ax"] ** 2 + cd["ay"] ** 2) + polar_about_cg * spin**2)
+
+
+def energies(engine: Engine, mechanism: Mechanism, q, qd):
+    """Total kinetic and potential (gravity) energy of the mechanism, J."""
+    r, v = jax.jvp(lambda q: _point_coordinates(engine, mechanism, q)[0], (q,), (qd,))
+    w = _point_coordinates(engine, mechanism, q)[1]
+    kinetic = 0.5 * jnp.sum(w * v**2) + _rotor_kinetic(engine, mechanism, q, qd)
+    potential = GRAVITY * jnp.sum(jnp.where(_HEIGHTS, w * r, 0.0))
+    return kinetic, potential
+
+
+def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd):
+    """Mass matrix M(q) and the conservative right-hand side of seed eq (1).
+
+    With T = sum_k w_k r_k'^2 / 2 + T_rotor and r = r(q), Lagrange's equations give
+    M = J^T W J + d^2 T_rotor/dq'^2 and
+    h = -J^T W (J' q') - J^T (g W e_y) + dT_rotor/dq - (d^2 T_rotor/dq' dq) q',
+    J = dr/dq by forward-mode autodiff and J' q' = d^2 r/dt^2 at q'' = 0 by a nested jvp;
+    the rotor's terms by autodiff of its Lagrangian. M q'' = h + Q.
+
+    Returns:
+        (M, h).
+    """
+
+    def coords(q):
+        return _point_coordinates(engine, mechanism, q)[0]
+
+    w = _point_coordinates(engine, mechanism, q)[1]
+    jac = jax.jacfwd(coords)(q)
+    _, convective = jax.jvp(lambda q: jax.jvp(coords, (q,), (qd,))[1], (q,), (qd,))
+    weight = GRAVITY * jnp.where(_HEIGHTS, w, 0.0)
+    mass = jac.T @ (w[:, None] * jac)
+    h = -jac.T @ (w * convective + weight)
+
+    def rotor(q, qd):
+        return _rotor_kinetic(engine, mechanism, q, qd)
+
+    d_rotor_dqd = jax.grad(rotor, argnums=1)
+    mass = mass + jax.jacfwd(d_rotor_dqd, argnums=1)(q, qd)
+    _, mixed = jax.jvp(lambda q: d_rotor_dqd(q, qd), (q,), (qd,))
+    h = h + jax.grad(rotor, argnums=0)(q, qd) - mixed
+    return mass, h
+
+
+def point_force(point_fn, q, force) -> jax.Array:
+    """Generalised force of a force [N] (x, y) acting at point_fn(q): J^T F (virtual work)."""
+    _, vjp = jax.vjp(point_fn, q)
+    return vjp(force)[0]
+
+
+def coordinate_torque(mechanism: Mechanism, name: str, value, dtype=jnp.float64) -> jax.Array:
+    """Generalised force acting directly on one coordinate (a torque on phi, tilt, ...)."""
+    out = jnp.zeros(mechanism.size, dtype)
+    if name not in mechanism.coordinates:
+        return out
+    return out.at[mechanism.coordinates.index(name)].set(value)
+
+
+def constraint_residuals(engine: Engine, mechanism: Mechanism, q) -> jax.Array:
+    """The joint constraints C(q) of seed eq (1), which the kinematic map satisfies
+    identically: |pin - crankpin| - l (rod), crankpin - (axis + r e_phi) (crank throw)."""
+    c = unpack(mechanism, q)
+    cp, pin = crankpin(engine, c), gudgeon_pin(engine, c)
+    g = engine.geometry
+    throw = cp - crank_axis(engine, c)
+    return jnp.stack(
+        [
+            jnp.linalg.norm(pin - cp) - g.conrod_length,
+            jnp.linalg.norm(throw) - g.crank_radius,
+            pin[0] - (c["lateral"] + g.pin_offset),
+        ]
+    )

@@ -1,0 +1,319 @@
+"""`simulate`: the only place diffrax is configured.
+
+The crank angle phi is the independent variable (dt/dphi = 1/omega, omega a state), so
+one four-stroke cycle is exactly 4 pi and saved points land on a uniform crank-angle
+grid. By default the periodic steady state is found by single shooting on one cycle
+(Newton on Phi(z) - z) and differentiated implicitly (see `periodic.py`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+from . import dynamics, model as model_lib
+from .dynamics import Mechanism
+from .kinematics import tdc_angle
+from .params import Engine
+from .results import Result, assemble, make_result
+
+CYCLE = 4.0 * math.pi
+
+
+class Numerics(eqx.Module):
+    """Solver settings (static: they select code, not physics).
+
+    Attributes:
+        rtol, atol: step-size controller tolerances on the scaled state.
+        max_steps: per cycle.
+        n_save: points of the uniform crank-angle output grid per cycle.
+        newton_tol: tolerance on the scaled periodicity residual.
+        max_newton: Newton iterations of the shooting problem.
+        warmup_cycles: transient cycles before Newton (brings z into the basin).
+    """
+
+    rtol: float = eqx.field(static=True, default=1e-7)
+    atol: float = eqx.field(static=True, default=1e-7)
+    max_steps: int = eqx.field(static=True, default=20_000)
+    n_save: int = eqx.field(static=True, default=720)
+    newton_tol: float = eqx.field(static=True, default=1e-6)
+    max_newton: int = eqx.field(static=True, default=8)
+    warmup_cycles: int = eqx.field(static=True, default=1)
+
+
+class Layout(eqx.Module):
+    """Where each quantity sits in the flat solver state, and its scale (state = SI/scale).
+
+    The flat state is [t, q (without phi), qd (with omega first), energy accumulators].
+    """
+
+    mechanism: Mechanism
+    power_names: tuple[str, ...] = eqx.field(static=True)
+    q_scale: jax.Array  # scales of the non-phi coordinates
+    qd_scale: jax.Array  # scales of all coordinate rates
+    t_scale: jax.Array
+    energy_scale: jax.Array
+
+    @property
+    def n_q(self) -> int:
+        return self.mechanism.size - 1
+
+    @property
+    def n_periodic(self) -> int:
+        """q (without phi) and qd: the components that repeat over a periodic cycle."""
+        return self.n_q + self.mechanism.size
+
+    def split(self, y):
+        n_q, n = self.n_q, self.mechanism.size
+        t = y[0] * self.t_scale
+        q_rest = y[1 : 1 + n_q] * self.q_scale
+        qd = y[1 + n_q : 1 + n_q + n] * self.qd_scale
+        energies = y[1 + n_q + n :] * self.energy_scale
+        return t, q_rest, qd, energies
+
+    def join(self, t, q_rest, qd, energies):
+        return jnp.concatenate(
+            [
+                jnp.atleast_1d(t / self.t_scale),
+                q_rest / self.q_scale,
+                qd / self.qd_scale,
+                energies / self.energy_scale,
+            ]
+        )
+
+    def periodic_part(self, y):
+        return y[1 : 1 + self.n_periodic]
+
+    def with_periodic_part(self, y, z):
+        return y.at[1 : 1 + self.n_periodic].set(z)
+
+
+_COORDINATE_SCALES = {
+    "lateral": lambda e: e.skirt.clearance,
+    "tilt": lambda e: e.skirt.clearance / e.skirt.length,
+    "jx": lambda e: e.bearings.clearance,
+    "jy": lambda e: e.bearings.clearance,
+    "ax": lambda e: e.bearings.clearance / 0.1,
+    "ay": lambda e: e.bearings.clearance / 0.1,
+}
+
+
+def make_layout(engine: Engine, model: model_lib.Model) -> Layout:
+    mech = model.mechanism
+    omega0 = engine.operating.speed
+    q_scale = jnp.asarray(
+        [_COORDINATE_SCALES[n](engine) for n in mech.coordinates[1:]], dtype=jnp.float64
+    ).reshape(-1)
+    qd_scale = jnp.concatenate([jnp.atleast_1d(omega0), q_scale * omega0])
+    return Layout(
+        mechanism=mech,
+        power_names=("load",) + model_lib.power_names(model),
+        q_scale=q_scale,
+        qd_scale=qd_scale,
+        t_scale=1.0 / omega0,
+        energy_scale=jnp.maximum(CYCLE * jnp.abs(engine.operating.load_torque), 100.0),
+    )
+
+
+def accelerations(engine: Engine, model: model_lib.Model, t, q, qd):
+    """Coordinate accelerations [SI], absorbed drive torque [N m] and the evaluation."""
+    mech = model.mechanism
+    mass, h = dynamics.lagrange_terms(engine, mech, q, qd)
+    ev = model_lib.evaluate(engine, model, t, q, qd)
+    rhs = h + ev.generalised_force
+    if model.drive == "dynamometer":
+        torque = model_lib.drive_torque(engine, qd[0])
+        qdd = jnp.linalg.solve(mass, rhs.at[0].add(-torque))
+    else:  # prescribed speed: phi'' = 0, the drive supplies what the phi equation lacks
+        if mech.size > 1:
+            qdd_rest = jnp.linalg.solve(mass[1:, 1:], rhs[1:])
+        else:
+            qdd_rest = jnp.zeros((0,), q.dtype)
+        torque = rhs[0] - mass[0, 1:] @ qdd_rest  # absorbed torque = - applied drive torque
+        qdd = jnp.concatenate([jnp.zeros((1,), q.dtype), qdd_rest])
+    return qdd, torque, ev
+
+
+def vector_field(phi, y, args):
+    """d(state)/d(phi) of the scaled flat state."""
+    engine, model, layout = args
+    t, q_rest, qd, _ = layout.split(y)
+    q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
+    qdd, torque, ev = accelerations(engine, model, t, q, qd)
+    omega = qd[0]
+    if model.drive == "prescribed_speed":
+        qdd = qdd.at[0].set(0.0)
+    powers = jnp.stack([torque * omega] + [ev.powers[n] for n in layout.power_names[1:]])
+    return layout.join(1.0 / omega, qd[1:] / omega, qdd / omega, powers / omega)
+
+
+def _solver():
+    root_finder = diffrax.with_stepsize_controller_tols(optx.Newton)()
+    return diffrax.Kvaerno5(root_finder=root_finder)
+
+
+def integrate_cycle(engine, model, layout, numerics, y0, phi0, *, save_grid, adjoint):
+    """Integrate one cycle phi0 -> phi0 + 4 pi. Returns the diffrax Solution; with
+    save_grid its ys are the n_save grid states followed by the final state."""
+    phi1 = phi0 + CYCLE
+    if save_grid:
+        ts = phi0 + CYCLE * jnp.arange(numerics.n_save) / numerics.n_save
+        saveat = diffrax.SaveAt(ts=ts, t1=True)
+    else:
+        saveat = diffrax.SaveAt(t1=True)
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(vector_field),
+        _solver(),
+        t0=phi0,
+        t1=phi1,
+        dt0=1e-3,
+        y0=y0,
+        args=(engine, model, layout),
+        saveat=saveat,
+        stepsize_controller=diffrax.PIDController(
+            rtol=numerics.rtol, atol=numerics.atol, pcoeff=0.3, icoeff=0.4
+        ),
+        max_steps=numerics.max_steps,
+        adjoint=adjoint,
+        throw=False,
+    )
+
+
+def cycle_start(engine: Engine) -> jax.Array:
+    """Geometric crank angle at the start of the kept cycle: gas-exchange TDC
+    (cycle angle -360 deg)."""
+    return tdc_angle(engine.geometry) - 0.5 * CYCLE
+
+
+def initial_state(engine: Engine, layout: Layout) -> jax.Array:
+    """Start of a transient: crank at the set speed, all other coordinates at rest."""
+    n = layout.mechanism.size
+    qd = jnp.zeros(n).at[0].set(engine.operating.speed)
+    return layout.join(0.0, jnp.zeros(n - 1), qd, jnp.zeros(len(layout.power_names)))
+
+
+def reset_energies(layout: Layout, y):
+    """Zero time and accumulators, keep the mechanical state (start of a new cycle)."""
+    t, q_rest, qd, e = layout.split(y)
+    return layout.join(jnp.zeros_like(t), q_rest, qd, jnp.zeros_like(e))
+
+
+@eqx.filter_jit
+def _transient_cycle(engine, mechanism, drive, numerics, y0):
+    """One cycle from y0 (saving the output grid). Returns (grid + final states, code, steps)."""
+    model = model_lib.make_model(engine, mechanism, drive)
+    layout = make_layout(engine, model)
+    sol = integrate_cycle(
+        engine, model, layout, numerics, y0, cycle_start(engine),
+        save_grid=True, adjoint=diffrax.RecursiveCheckpointAdjoint(),
+    )
+    return sol.ys, sol.result, sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
+
+
+@eqx.filter_jit
+def _assemble(engine, mechanism, drive, numerics, y0, ys, n_acc, n_rej, residual):
+    model = model_lib.make_model(engine, mechanism, drive)
+    return assemble(engine, model, make_layout(engine, model), y0, ys, n_acc, n_rej, residual,
+                    numerics)
+
+
+@eqx.filter_jit
+def _periodic_cycle(engine, mechanism, drive, numerics):
+    """Periodic orbit by shooting, then the kept cycle on it; one compiled program."""
+    from .periodic import periodic_state
+
+    model = model_lib.make_model(engine, mechanism, drive)
+    layout = make_layout(engine, model)
+    z, residual = periodic_state(engine, mechanism, drive, numerics)
+    y0 = layout.with_periodic_part(initial_state(engine, layout), z)
+    sol = integrate_cycle(
+        engine, model, layout, numerics, y0, cycle_start(engine),
+        save_grid=True, adjoint=diffrax.RecursiveCheckpointAdjoint(),
+    )
+    n_acc, n_rej = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
+    out = assemble(engine, model, layout, y0, sol.ys, n_acc, n_rej, residual, numerics)
+    return out, sol.ys, sol.result
+
+
+def simulate(
+    engine: Engine,
+    *,
+    cycles: int | None = None,
+    drive: str = "dynamometer",
+    secondary_motion: bool = False,
+    journal_motion: bool = False,
+    rtol: float = 1e-7,
+    atol: float = 1e-7,
+    max_steps: int = 20_000,
+    n_save: int = 720,
+    newton_tol: float | None = None,
+    max_newton: int = 8,
+    warmup_cycles: int = 1,
+    progress=None,
+    throw: bool = True,
+) -> Result:
+    """Simulate the engine; by default its periodic steady state.
+
+    Args:
+        engine: parameters (SI). Validated first when concrete.
+        cycles: None for the periodic steady state (shooting + implicit differentiation);
+            N for a transient of N cycles from the initial state (set speed, everything
+            else at rest), keeping the last cycle.
+        drive: "dynamometer" (load torque + speed governor) or "prescribed_speed".
+        secondary_motion, journal_motion: model the piston's lateral motion and tilt,
+            the crank journals' motion in the main bearings.
+        rtol, atol: tolerances on the scaled state (order-one variables).
+        max_steps: solver step limit per cycle.
+        n_save: output grid points per cycle (uniform in crank angle).
+        newton_tol: periodicity tolerance (default 10 * rtol).
+        max_newton, warmup_cycles: shooting controls.
+        progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
+        throw: raise `SimulationError` (with the crank angle and the reason) on a solver
+            failure when values are concrete; False returns the Result with `ok` False.
+
+    Returns:
+        Result with channels on the uniform grid of the kept cycle and losses [J].
+    """
+    from .config import validate
+
+    validate(engine)
+    mechanism = Mechanism(secondary_motion=secondary_motion, journal_motion=journal_motion)
+    numerics = Numerics(
+        rtol=rtol,
+        atol=atol,
+        max_steps=max_steps,
+        n_save=n_save,
+        newton_tol=10 * rtol if newton_tol is None else newton_tol,
+        max_newton=max_newton,
+        warmup_cycles=warmup_cycles,
+    )
+    if drive not in model_lib.DRIVES:
+        raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")
+    model = model_lib.make_model(engine, mechanism, drive)
+    layout = make_layout(engine, model)
+    if cycles is None:
+        out, ys, code = _periodic_cycle(engine, mechanism, drive, numerics)
+        codes, residual = [code], out[3]["periodicity_residual"]
+    else:
+        if cycles < 1:
+            raise ValueError(f"cycles={cycles}: allowed cycles >= 1")
+        y0 = initial_state(engine, layout)
+        codes = []
+        for k in range(cycles):
+            if k:
+                y0 = reset_energies(layout, ys[-1])
+            ys, code, n_acc, n_rej = _transient_cycle(engine, mechanism, drive, numerics, y0)
+            codes.append(code)
+            if progress is not None:
+                progress(k + 1, cycles)
+        residual = None
+        out = _assemble(engine, mechanism, drive, numerics, y0, ys, n_acc, n_rej, None)
+    result = make_result(out, ys[: numerics.n_save], codes, residual, numerics)
+    if throw:
+        result.raise_if_failed()
+    return result

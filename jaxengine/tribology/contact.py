@@ -1,0 +1,197 @@
+"""Mixed lubrication: Greenwood-Tripp asperity contact and conjunction friction (seed eqs 8-10).
+
+The Stribeck film parameter is lam = h / sigma (sigma the composite RMS roughness). The
+Greenwood-Tripp statistical integral
+
+    F_n(lam) = 1/sqrt(2 pi) * int_lam^inf (s - lam)^n exp(-s^2 / 2) ds
+
+gives the asperity load (n = 5/2) and the real area of asperity contact (n = 2). Both are
+evaluated exactly here, not by the usual power-law fits (MODEL.md 3.4).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from jax.scipy.special import erfc
+
+_SQRT2 = math.sqrt(2.0)
+_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+
+# Trapezoid rule in v = log(t / t_peak) on [-12, 4.5]. The integrand is analytic in v and
+# decays like exp((n + 1) v) below and super-exponentially above, so the uniform trapezoid
+# rule converges geometrically; 331 nodes (step 0.05) reach ~1e-12 relative for n >= 1
+# and lam in [-15, 40] (checked against scipy.integrate.quad in tests/test_contact.py). Below
+# lam ~ -20 the peak gets narrower than the step in v; such films are not physical.
+_V = jnp.linspace(-12.0, 4.5, 331)
+_DV = float(_V[1] - _V[0])
+_W = jnp.full(_V.shape, _DV).at[0].mul(0.5).at[-1].mul(0.5)
+
+
+def _gaussian_tail(lam):
+    """Q(lam) = P(s > lam) for a standard normal s, and its density phi(lam)."""
+    q = 0.5 * erfc(lam / _SQRT2)
+    phi = _INV_SQRT_2PI * jnp.exp(-0.5 * lam**2)
+    return q, phi
+
+
+def _f_quadrature(n, lam):
+    """F_n(lam) by the exp-substitution trapezoid rule, any n >= 0 (broadcasting)."""
+    n, lam = jnp.broadcast_arrays(jnp.asarray(n, jnp.float64), jnp.asarray(lam, jnp.float64))
+    # Peak of t^n exp(-(t + lam)^2 / 2): t^2 + lam t - n = 0. Centring the grid there makes
+    # one fixed grid fit every lam. The peak only places nodes, so no gradient flows through it.
+    m = jnp.maximum(n, 0.5)
+    t_peak = jax.lax.stop_gradient(2.0 * m / (lam + jnp.sqrt(lam**2 + 4.0 * m)))
+    log_t = jnp.log(t_peak)[..., None] + _V
+    t = jnp.exp(log_t)
+    # One exponent for t^(n+1) exp(-(t + lam)^2 / 2): no overflow for very negative lam.
+    expo = (n[..., None] + 1.0) * log_t - 0.5 * (t + lam[..., None]) ** 2
+    return _INV_SQRT_2PI * jnp.sum(_W * jnp.exp(expo), axis=-1)
+
+
+def greenwood_tripp_F(n, lam):
+    """Greenwood-Tripp statistical integral F_n(lam), exact (no curve fit).
+
+    F_n(lam) = 1/sqrt(2 pi) int_lam^inf (s - lam)^n exp(-s^2/2) ds, for a Gaussian asperity
+    height distribution. Closed forms for n = 0, 1, 2 with Q(lam) = erfc(lam/sqrt 2)/2 and
+    phi(lam) = exp(-lam^2/2)/sqrt(2 pi):
+
+        F_0 = Q,   F_1 = phi - lam Q,   F_2 = (1 + lam^2) Q - lam phi.
+
+    Other n (5/2 in particular; it is a parabolic-cylinder function
+    Gamma(n+1) exp(-lam^2/4) D_{-n-1}(lam) / sqrt(2 pi) with no elementary form) by a fixed
+    331-node trapezoid rule in log(t), t = s - lam, accurate to ~1e-12 relative
+    for lam in [-15, 40] (beyond 40 it underflows to 0, correctly to double precision).
+
+    Args:
+        n: exponent, -; a Python number (0, 1, 2 take the closed form) or an array >= 0.
+        lam: film parameter h / sigma, -; any real (negative: film thinner than sigma).
+
+    Returns:
+        F_n(lam), -, broadcast over the arguments; smooth, positive, decreasing in lam.
+    """
+    lam = jnp.asarray(lam, jnp.float64)
+    if isinstance(n, int | float) and n in (0, 1, 2):
+        q, phi = _gaussian_tail(lam)
+        if n == 0:
+            return q
+        if n == 1:
+            return phi - lam * q
+        # For lam > 6 the closed form loses digits to cancellation ((1 + lam^2) Q ~ lam phi):
+        # take the quadrature there (double where keeps both branches finite).
+        closed = (1.0 + lam**2) * q - lam * phi
+        far = lam > 6.0
+        quad = _f_quadrature(2.0, jnp.where(far, lam, 7.0))
+        return jnp.where(far, quad, closed)
+    return _f_quadrature(n, lam)
+
+
+def asperity_load(lam, nominal_area, composite_modulus, eta_sigma_beta, sigma_over_beta):
+    """Greenwood-Tripp asperity load [N].
+
+    W_a = (16 sqrt(2) / 15) pi (eta sigma beta)^2 sqrt(sigma / beta) E' A F_{5/2}(lam).
+
+    Args:
+        lam: film parameter h / sigma, -.
+        nominal_area: apparent contact area A, m^2.
+        composite_modulus: composite modulus E', Pa.
+        eta_sigma_beta: roughness parameter eta sigma beta, -.
+        sigma_over_beta: sigma / beta, -.
+
+    Returns:
+        Asperity load, N (>= 0).
+    """
+    k = (16.0 * _SQRT2 / 15.0) * math.pi * eta_sigma_beta**2 * jnp.sqrt(sigma_over_beta)
+    return k * composite_modulus * nominal_area * greenwood_tripp_F(2.5, lam)
+
+
+def asperity_area(lam, nominal_area, eta_sigma_beta):
+    """Greenwood-Tripp real area of asperity contact [m^2].
+
+    A_a = pi^2 (eta sigma beta)^2 A F_2(lam).
+
+    Args:
+        lam: film parameter h / sigma, -.
+        nominal_area: apparent contact area A, m^2.
+        eta_sigma_beta: roughness parameter eta sigma beta, -.
+
+    Returns:
+        Asperity contact area, m^2 (>= 0).
+    """
+    return math.pi**2 * eta_sigma_beta**2 * nominal_area * greenwood_tripp_F(2, lam)
+
+
+def conjunction_friction(
+    viscosity,
+    sliding_speed,
+    film,
+    wetted_area,
+    asperity_area,
+    asperity_load,
+    eyring_stress,
+    boundary_coefficient,
+    *,
+    mode="smooth",
+    speed_scale=1e-2,
+    lam=None,
+):
+    """Viscous and boundary friction of a lubricated conjunction (seed eqs 8-10, Fig 6).
+
+    Both forces are signed along `sliding_speed` U (the velocity of one surface relative to
+    the other); the body moving with +U relative to its counterface feels -(viscous + boundary).
+
+    mode="smooth" (default, MODEL.md 3.4), odd and smooth in U:
+
+        viscous  = tau0 asinh(eta U / (h tau0)) * max(A - A_a, 0)
+        boundary = (tau0 A_a + varsigma W_a) tanh(U / speed_scale)
+
+    The Eyring law tends to Newtonian shear eta U / h for eta U / h << tau0. The viscous
+    shear acts on the area not in asperity contact, A - A_a: on the asperity tips the shear
+    is the boundary term tau0 A_a, so counting A_a twice would double count it. A_a / A is
+    below 2 % for lam > -1 with eta sigma beta = 0.04, so the choice is minor; the floor at 0
+    is only reached for lam < -7 (non-physical interpenetration).
+    The asperity terms vanish continuously as lam grows, through F_2 and F_{5/2}.
+
+    mode="seed" reproduces the seed's Fig 6 flowchart with its hard switches:
+    lam > 3: viscous = eta U A / h (Newtonian), boundary = 0; otherwise
+    boundary = (tau0 A_a + varsigma W_a) sign(U) (eq 8), and viscous = eta U A / h if
+    |eta U / h| <= tau0, else tau0 A sign(U) (eq 10 with the pressure slope gamma_s taken
+    as 0, MODEL.md 3.4: the shear stress saturates at the Eyring stress). It needs `lam`.
+
+    Args:
+        viscosity: dynamic viscosity eta, Pa s.
+        sliding_speed: sliding speed U, m/s (signed).
+        film: film thickness h, m (> 0; floor it before calling).
+        wetted_area: lubricated (nominal) area A, m^2.
+        asperity_area: asperity contact area A_a, m^2.
+        asperity_load: asperity load W_a, N.
+        eyring_stress: Eyring / limiting shear stress tau0, Pa.
+        boundary_coefficient: pressure coefficient of boundary shear varsigma, -.
+        mode: "smooth" or "seed" (static).
+        speed_scale: speed over which boundary friction reverses in smooth mode, m/s.
+        lam: film parameter h / sigma, -; used (and required) only by mode="seed".
+
+    Returns:
+        (viscous, boundary): friction forces, N, signed along U.
+    """
+    eta, u, h = viscosity, sliding_speed, film
+    tau0, a, a_a, w_a = eyring_stress, wetted_area, asperity_area, asperity_load
+    newton_stress = eta * u / h
+    boundary_mag = tau0 * a_a + boundary_coefficient * w_a
+    if mode == "smooth":
+        viscous = tau0 * jnp.arcsinh(newton_stress / tau0) * jnp.maximum(a - a_a, 0.0)
+        boundary = boundary_mag * jnp.tanh(u / speed_scale)
+        return viscous, boundary
+    if mode == "seed":
+        if lam is None:
+            raise ValueError("conjunction_friction(mode='seed') needs lam = film / roughness")
+        full_film = lam > 3.0
+        limited = jnp.abs(newton_stress) > tau0
+        newtonian = newton_stress * a
+        eyring = tau0 * jnp.sign(u) * a
+        viscous = jnp.where(full_film | ~limited, newtonian, eyring)
+        boundary = jnp.where(full_film, 0.0, boundary_mag * jnp.sign(u))
+        return viscous, boundary
+    raise ValueError(f"conjunction_friction: mode must be 'smooth' or 'seed', got {mode!r}")
