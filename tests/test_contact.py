@@ -22,12 +22,16 @@ LAMS = [-3.0, -1.0, 0.0, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 6.5, 9.0, 12.0, 20.0]
 
 def f_ref(n, lam):
     """F_n by adaptive scipy quadrature in t = s - lam, split at the integrand's peak."""
+
     def f(t):
         return t**n * np.exp(-0.5 * (t + lam) ** 2) / math.sqrt(2 * math.pi)
 
     t_peak = 2 * n / (lam + math.sqrt(lam**2 + 4 * n))
     pts = [0.0, t_peak, t_peak + 12.0, t_peak + 60.0]
-    return sum(quad(f, a, b, epsabs=0, epsrel=1e-13, limit=200)[0] for a, b in zip(pts, pts[1:]))
+    return sum(
+        quad(f, a, b, epsabs=0, epsrel=1e-13, limit=200)[0]
+        for a, b in zip(pts[:-1], pts[1:], strict=True)
+    )
 
 
 @pytest.mark.parametrize("n", [2, 2.5])
@@ -43,8 +47,11 @@ def test_known_values_and_derivative_identity():
     # F_2(0) = 1/2 exactly (half the second moment of a standard normal).
     np.testing.assert_allclose(float(greenwood_tripp_F(2, 0.0)), 0.5, rtol=1e-15)
     # F_{5/2}(0) = Gamma(7/2) 2^{5/4} / (2 sqrt(pi)) ... = 2^{1/4} Gamma(7/4) / sqrt(pi).
-    np.testing.assert_allclose(float(greenwood_tripp_F(2.5, 0.0)),
-                               2**0.25 * math.gamma(1.75) / math.sqrt(math.pi), rtol=1e-12)
+    np.testing.assert_allclose(
+        float(greenwood_tripp_F(2.5, 0.0)),
+        2**0.25 * math.gamma(1.75) / math.sqrt(math.pi),
+        rtol=1e-12,
+    )
     # dF_n / dlam = -n F_{n-1}, independent of the implementation.
     lam = jnp.asarray([-2.0, 0.3, 2.5, 7.0])
     for n in (2, 2.5):
@@ -63,8 +70,12 @@ def test_finite_and_monotone_over_range():
         assert np.all(np.isfinite(f)) and np.all(np.isfinite(g))
         assert np.all(np.diff(f) <= 0.0) and np.all(f >= 0.0)
     # The switch between closed form and quadrature at lam = 6 is seamless.
-    np.testing.assert_allclose(float(greenwood_tripp_F(2, 6.0 - 1e-9)),
-                               float(greenwood_tripp_F(2, 6.0 + 1e-9)), rtol=1e-10)
+    # (steps of 1e-12 move F by 1e-11 relative; the branch gap measured 2.4e-12.)
+    np.testing.assert_allclose(
+        float(greenwood_tripp_F(2, 6.0 - 1e-12)),
+        float(greenwood_tripp_F(2, 6.0 + 1e-12)),
+        rtol=1e-10,
+    )
 
 
 def test_asperity_load_and_area_formulas():
@@ -106,8 +117,10 @@ def test_smooth_and_seed_agree_away_from_switches():
 
 def test_seed_switch_points_are_discontinuous_smooth_is_not():
     lo, hi = 3.0 - 1e-9, 3.0 + 1e-9
-    seed = [float(sum(conjunction_friction(*_terms(lam, 1.0), mode="seed", lam=lam)))
-            for lam in (lo, hi)]
+    seed = [
+        float(sum(conjunction_friction(*_terms(lam, 1.0), mode="seed", lam=lam)))
+        for lam in (lo, hi)
+    ]
     smooth = [float(sum(conjunction_friction(*_terms(lam, 1.0)))) for lam in (lo, hi)]
     assert abs(seed[0] - seed[1]) > 1e-3 * seed[1]  # the seed's jump in boundary friction
     np.testing.assert_allclose(smooth[0], smooth[1], rtol=1e-8)
@@ -123,6 +136,7 @@ def test_friction_is_odd_and_smooth_in_speed():
     assert np.isfinite(float(g(0.0)))
     fd = (total(1e-7) - total(-1e-7)) / 2e-7
     np.testing.assert_allclose(float(g(0.0)), float(fd), rtol=1e-6)  # FD step << speed_scale
+
     # Gradient w.r.t. film (through Eyring and Greenwood-Tripp) vs central FD.
     def by_lam(lam):
         return sum(conjunction_friction(*_terms(lam, 2.0)))

@@ -112,9 +112,9 @@ def test_cartesian_gradients_match_finite_differences(state):
         g = jax.grad(out, argnums=(0, 1, 2))(ex, vy, C, name)
         assert np.all(np.isfinite(g)), name
         fd = (
-            _central(lambda x: out(x, vy, C, name), ex, 1e-13),
-            _central(lambda x: out(ex, x, C, name), vy, 1e-6),
-            _central(lambda x: out(ex, vy, x, name), C, 1e-11),
+            _central(lambda x, n=name: out(x, vy, C, n), ex, 1e-13),
+            _central(lambda x, n=name: out(ex, x, C, n), vy, 1e-6),
+            _central(lambda x, n=name: out(ex, vy, x, n), C, 1e-11),
         )
         scale = np.abs(fd).max() + 1e-30
         # 1e-6 of the largest component; the ex step (1e-13 m) is well below the 3e-11 m centre

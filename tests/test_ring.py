@@ -79,8 +79,10 @@ def test_pure_sliding_published_numbers():
 
 def test_rupture_coefficients_match_quadrature():
     for u in (1e-3, 0.5, 2.0, 3.1):
-        a = quad(lambda v: np.sin(v) ** 2 * np.sin(u - v) * np.sin(u + v), 0, u, epsrel=1e-13)[0]
-        b = np.sin(u) * quad(lambda v: np.sin(v) ** 3 * np.sin(v - u), 0, u, epsrel=1e-13)[0]
+        a = quad(lambda v, u=u: np.sin(v) ** 2 * np.sin(u - v) * np.sin(u + v), 0, u, epsrel=1e-13)[
+            0
+        ]
+        b = np.sin(u) * quad(lambda v, u=u: np.sin(v) ** 3 * np.sin(v - u), 0, u, epsrel=1e-13)[0]
         a_hat, b_hat = rg.rupture_coefficients(u)
         # 1e-12: 24-point Gauss-Legendre on an entire integrand is exact to rounding
         np.testing.assert_allclose([a_hat * u**5, b_hat * u**5], [a, b], rtol=1e-12)

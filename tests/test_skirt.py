@@ -112,8 +112,13 @@ def test_clipped_quadrature_matches_fd(engine, case, barrel):
     # 64 Simpson segments resolve a film whose peak width h_min / slope >= 1 mm to ~1e-3
     # (measured 1e-4..7e-4); the 8001-point FD reference is second order, ~1e-6.
     np.testing.assert_allclose(float(res.hydro_load), load, rtol=2e-3, err_msg=str(case))
-    np.testing.assert_allclose(-side * float(res.moment), moment, rtol=5e-3,
-                               atol=2e-3 * load * float(skirt.length), err_msg=str(case))
+    np.testing.assert_allclose(
+        -side * float(res.moment),
+        moment,
+        rtol=5e-3,
+        atol=2e-3 * load * float(skirt.length),
+        err_msg=str(case),
+    )
     np.testing.assert_allclose(float(res.force_x), -side * load, rtol=2e-3)
 
 
@@ -165,8 +170,15 @@ def test_wedge_closed_form(engine):
     vp = -6.0
     res = _side(1.0, ETA, vp, x, t, 0.0, 0.0, skirt, engine.surfaces, n_grid=128)
     k = h_in / h_out - 1.0
-    expected = 6 * ETA * (-vp) * length**2 / (k**2 * h_out**2) * (
-        np.log1p(k) - 2 * k / (2 + k)) * float(skirt.width)
+    expected = (
+        6
+        * ETA
+        * (-vp)
+        * length**2
+        / (k**2 * h_out**2)
+        * (np.log1p(k) - 2 * k / (2 + k))
+        * float(skirt.width)
+    )
     # 128 segments over a 4:1 film: measured 3e-5.
     np.testing.assert_allclose(float(res.hydro_load), expected, rtol=2e-4)
     # Reverse the sliding: the film diverges along U, all of it cavitates (only the
@@ -198,10 +210,22 @@ def test_mirror_symmetry(engine):
     a = _side(1.0, ETA, kin[0], *kin[1:3], *kin[3:], skirt, engine.surfaces)
     mirrored = (kin[0], -kin[1], -kin[2], -kin[3], -kin[4])
     b = _side(-1.0, ETA, *mirrored, skirt, engine.surfaces)
-    for name, sign in (("force_x", -1), ("moment", -1), ("hydro_load", 1), ("friction", 1),
-                       ("min_film", 1), ("squeeze_velocity", 1), ("power_loss", 1)):
-        np.testing.assert_allclose(float(getattr(b, name)), sign * float(getattr(a, name)),
-                                   rtol=1e-12, atol=1e-300, err_msg=name)
+    for name, sign in (
+        ("force_x", -1),
+        ("moment", -1),
+        ("hydro_load", 1),
+        ("friction", 1),
+        ("min_film", 1),
+        ("squeeze_velocity", 1),
+        ("power_loss", 1),
+    ):
+        np.testing.assert_allclose(
+            float(getattr(b, name)),
+            sign * float(getattr(a, name)),
+            rtol=1e-12,
+            atol=1e-300,
+            err_msg=name,
+        )
 
 
 STATE = (1.0, ETA, 6.0, 25e-6, -8e-4, 0.015, 0.5)  # loaded: wedge + closing squeeze
@@ -219,10 +243,13 @@ def test_gradients_vs_fd(engine):
     rev = np.asarray(jax.jit(jax.jacrev(f))(x0))
     fwd = np.asarray(jax.jit(jax.jacfwd(f))(x0))
     steps = 1e-5 * np.abs(np.asarray(x0))  # relative step: truncation ~1e-10, round-off ~1e-11
-    fd = np.stack([
-        (np.asarray(f_jit(x0.at[i].add(h))) - np.asarray(f_jit(x0.at[i].add(-h)))) / (2 * h)
-        for i, h in enumerate(steps)
-    ], axis=1)
+    fd = np.stack(
+        [
+            (np.asarray(f_jit(x0.at[i].add(h))) - np.asarray(f_jit(x0.at[i].add(-h)))) / (2 * h)
+            for i, h in enumerate(steps)
+        ],
+        axis=1,
+    )
     scale = np.abs(np.asarray(f_jit(x0)))[:, None] / np.abs(np.asarray(x0))[None, :]
     assert np.all(np.abs(np.asarray(f_jit(x0))) > 0.1)  # a loaded, sheared state
     # 1e-6: FD truncation (1e-10 of the curvature scale) plus the sharp smooth clip near
@@ -259,15 +286,21 @@ def test_vmap_over_1000_points(engine):
     xd = rng.uniform(-0.05, 0.05, n)
     td = rng.uniform(-5.0, 5.0, n)
     side = np.where(rng.uniform(size=n) > 0.5, 1.0, -1.0)
-    f = jax.jit(jax.vmap(lambda s, v, a, b, c, d: skirt_side(
-        s, ETA, v, a, b, c, d, engine.skirt, engine.surfaces, n_grid=32)))
+    f = jax.jit(
+        jax.vmap(
+            lambda s, v, a, b, c, d: skirt_side(
+                s, ETA, v, a, b, c, d, engine.skirt, engine.surfaces, n_grid=32
+            )
+        )
+    )
     res = f(side, vp, x, t, xd, td)
     for name, val in res._asdict().items():
         assert np.all(np.isfinite(np.asarray(val))), name
     assert np.all(np.asarray(res.hydro_load) >= 0.0)
     assert np.all(np.asarray(res.asperity_load) >= 0.0)
-    single = _side(side[7], ETA, vp[7], x[7], t[7], xd[7], td[7], engine.skirt,
-                        engine.surfaces, n_grid=32)
+    single = _side(
+        side[7], ETA, vp[7], x[7], t[7], xd[7], td[7], engine.skirt, engine.surfaces, n_grid=32
+    )
     # vmapped reductions may sum in another order: round-off only.
     np.testing.assert_allclose(float(res.force_x[7]), float(single.force_x), rtol=1e-9)
 
