@@ -41,10 +41,13 @@ class Mechanism(eqx.Module):
             False keeps the piston on the bore axis (primary motion only).
         journal_motion: crank axis translations and tilts in the main bearings; False
             holds the crank axis fixed.
+        conjunctions: the lubricated conjunctions (ring film, skirt and bearing friction)
+            act on the dynamics; False leaves a frictionless mechanism.
     """
 
     secondary_motion: bool = eqx.field(static=True, default=False)
     journal_motion: bool = eqx.field(static=True, default=False)
+    conjunctions: bool = eqx.field(static=True, default=False)
 
     @property
     def coordinates(self) -> tuple[str, ...]:

@@ -11,7 +11,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from . import dynamics, gas
+from . import dynamics, gas, tribology
 from .dynamics import Mechanism
 from .params import Engine
 
@@ -49,18 +49,181 @@ class Evaluation(eqx.Module):
     """Forces and diagnostics at one state."""
 
     generalised_force: jax.Array  # N or N m per coordinate (without the drive torque)
-    powers: dict  # W, for the energy accumulators (gas, friction per conjunction)
+    extra_rates: jax.Array  # d/dt of the first-order states (ring film), SI
+    powers: dict  # W, for the energy accumulators (see `power_names`)
     channels: dict  # reported diagnostics, SI
 
 
-def evaluate(engine: Engine, model: Model, t, q, qd) -> Evaluation:
+def extra_names(mechanism: Mechanism) -> tuple[str, ...]:
+    """First-order (non-inertial) states: the ring film when conjunctions are modelled."""
+    return ("ring_film",) if mechanism.conjunctions else ()
+
+
+def power_names(model: Model) -> tuple[str, ...]:
+    """Powers `evaluate` returns (static order), accumulated into energies per cycle.
+
+    `gas` is the gas force's power; the conjunction names carry their friction power
+    (negative: dissipated); `film_normal` the power of the films' normal forces on the
+    piston and journals (squeeze-film dissipation, part of the energy balance).
+    """
+    mech = model.mechanism
+    names = ["gas"]
+    if mech.conjunctions:
+        names.append("ring")
+        if mech.secondary_motion:
+            names += ["skirt_thrust", "skirt_antithrust"]
+        if mech.journal_motion:
+            names += ["bearing1", "bearing2", "bearing3"]
+    if mech.secondary_motion or mech.journal_motion:
+        names.append("film_normal")
+    return tuple(names)
+
+
+def _viscosity(engine: Engine, temperature_c):
+    lub = engine.lubricant
+    return tribology.vogel_viscosity(temperature_c, a=lub.vogel_a, b=lub.vogel_b, c=lub.vogel_c)
+
+
+def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels, powers):
+    """Ring film rate, friction generalised force; seed eqs 6-7, 13-15 (MODEL.md 3.2)."""
+    ring, lub, bore = engine.ring, engine.lubricant, engine.geometry.bore
+    circumference = jnp.pi * bore
+    u = piston_velocity
+    thermal = tribology.thermal_viscosity(
+        u, h_ring, ring.face_width, lub.liner_temperature, lub.density, lub.specific_heat,
+        lub.conductivity, vogel_a=lub.vogel_a, vogel_b=lub.vogel_b, vogel_c=lub.vogel_c,
+        length=circumference,
+    )
+    lam = h_ring / ring.roughness
+    face_area = ring.face_width * circumference
+    w_asperity = tribology.asperity_load(
+        lam, face_area, ring.composite_modulus, engine.surfaces.eta_sigma_beta,
+        engine.surfaces.sigma_over_beta,
+    )
+    # Gas pressure behind the ring on up-strokes (lower groove flank), crankcase pressure on
+    # down-strokes (upper flank); a smooth switch over |U| ~ 0.05 m/s.
+    p_cc = engine.combustion.crankcase_pressure
+    upstroke = 0.5 * (1.0 + jnp.tanh(u / _FLANK_SWITCH_SPEED))
+    p_behind = p_cc + (p_gas - p_cc) * upstroke
+    applied = (ring.elastic_pressure + p_behind - p_cc) * face_area
+    required = applied - w_asperity
+    h_rate = tribology.ring_squeeze_velocity(
+        thermal.viscosity, u, h_ring, required, ring.crown_radius, circumference
+    )
+    res = tribology.ring_conjunction(
+        thermal.viscosity, u, h_ring, h_rate, ring, engine.surfaces, circumference
+    )
+
+    def ring_point(q):
+        return dynamics.piston_point(engine, dynamics.unpack(mech, q), ring.height_above_pin)
+
+    force = dynamics.point_force(ring_point, q, jnp.stack([jnp.zeros_like(res.friction),
+                                                           res.friction]))
+    powers["ring"] = jnp.dot(force, qd)
+    channels.update(
+        ring_film=h_ring, ring_load_hydro=res.hydro_load, ring_load_asperity=res.asperity_load,
+        ring_friction=res.friction, ring_friction_coefficient=res.friction_coefficient,
+        ring_heat_convection=thermal.heat_convection, ring_heat_conduction=thermal.heat_conduction,
+        ring_power_loss=res.power_loss, ring_temperature=thermal.effective_temperature,
+        ring_squeeze_velocity=h_rate,
+    )
+    return force, h_rate
+
+
+def _skirt(engine: Engine, mech, q, qd, c, cd, piston_velocity, channels, powers):
+    """Thrust and anti-thrust skirt films: lateral force, moment and friction."""
+    skirt = engine.skirt
+    eta = _viscosity(engine, engine.lubricant.liner_temperature)
+    total = jnp.zeros_like(q)
+    normal_power = jnp.zeros(())
+    z_mid = skirt.top_above_pin - 0.5 * skirt.length
+    radius = 0.5 * engine.geometry.bore
+    for side, name in ((1.0, "thrust"), (-1.0, "antithrust")):
+        res = tribology.skirt_side(
+            side, eta, piston_velocity, c["lateral"], c["tilt"], cd["lateral"], cd["tilt"],
+            skirt, engine.surfaces,
+        )
+        normal = dynamics.coordinate_torque(mech, "lateral", res.force_x) + \
+            dynamics.coordinate_torque(mech, "tilt", res.moment)
+
+        def surface_point(q, side=side):
+            return dynamics.piston_point(engine, dynamics.unpack(mech, q), z_mid, side * radius)
+
+        force = jnp.zeros_like(q)
+        if mech.conjunctions:
+            force = dynamics.point_force(
+                surface_point, q, jnp.stack([jnp.zeros_like(res.friction), res.friction])
+            )
+            powers[f"skirt_{name}"] = jnp.dot(force, qd)
+        normal_power = normal_power + jnp.dot(normal, qd)
+        total = total + normal + force
+        channels.update({
+            f"skirt_{name}_film": res.min_film,
+            f"skirt_{name}_squeeze_velocity": res.squeeze_velocity,
+            f"skirt_{name}_squeeze_roll": res.squeeze_roll,
+            f"skirt_{name}_friction": res.friction,
+            f"skirt_{name}_friction_coefficient": res.friction_coefficient,
+            f"skirt_{name}_power_loss": res.power_loss,
+            f"skirt_{name}_load": res.hydro_load + res.asperity_load,
+            f"skirt_{name}_asperity_load": res.asperity_load,
+        })
+    return total, normal_power
+
+
+def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
+    """Three main bearings: film forces on the journals and friction torques on the crank."""
+    b, surf = engine.bearings, engine.surfaces
+    eta = _viscosity(engine, b.inlet_temperature)
+    total = jnp.zeros_like(q)
+    normal_power = jnp.zeros(())
+    for i in range(3):
+        z = b.positions[i]
+
+        def centre(q, z=z):
+            c = dynamics.unpack(mech, q)
+            return dynamics.journal_centre(engine, c, z) - jnp.stack(
+                [engine.geometry.crank_offset, jnp.zeros(())]
+            )
+
+        e, v = jax.jvp(centre, (q,), (qd,))
+        res = tribology.journal_bearing(
+            eta, omega, b.radius, b.length, b.clearance, e[0], e[1], v[0], v[1], b.roughness,
+            b.composite_modulus, surf.eta_sigma_beta, surf.sigma_over_beta,
+            eyring_stress=surf.eyring_stress, boundary_coefficient=surf.boundary_coefficient,
+        )
+        normal = dynamics.point_force(centre, q, jnp.stack([res.force_x, res.force_y]))
+        normal_power = normal_power + jnp.dot(normal, qd)
+        total = total + normal
+        name = f"bearing{i + 1}"
+        if mech.conjunctions:
+            friction = dynamics.coordinate_torque(mech, "phi", res.friction_torque)
+            powers[name] = jnp.dot(friction, qd)
+            total = total + friction
+        channels.update({
+            f"{name}_x": e[0], f"{name}_y": e[1],
+            f"{name}_eccentricity": res.eccentricity_ratio,
+            f"{name}_radial_velocity": res.radial_velocity,
+            f"{name}_friction_coefficient": res.friction_coefficient,
+            f"{name}_friction_torque": res.friction_torque,
+            f"{name}_power_loss": res.power_loss,
+            f"{name}_min_film": res.min_film,
+            f"{name}_load": jnp.hypot(res.force_x, res.force_y),
+        })
+    return total, normal_power
+
+
+_FLANK_SWITCH_SPEED = 0.05  # m/s: width of the smooth ring-flank switch at the reversals
+
+
+def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
     """All applied generalised forces (except the crank drive) and the reported quantities.
 
     Args:
-        t: time, s. q, qd: active coordinates and their rates (SI).
+        t: time, s. q, qd: active coordinates and their rates (SI). extras: first-order
+            states in `extra_names` order (SI).
     """
     mech = model.mechanism
-    c = dynamics.unpack(mech, q)
+    c, cd = dynamics.unpack(mech, q), dynamics.unpack(mech, qd)
     theta = cycle_angle(engine, c["phi"])
     p = gas.cylinder_pressure(theta, model.pressure)
     area = jnp.pi * engine.geometry.bore**2 / 4
@@ -69,7 +232,8 @@ def evaluate(engine: Engine, model: Model, t, q, qd) -> Evaluation:
     def crown(q):
         return dynamics.piston_point(engine, dynamics.unpack(mech, q), crown_height(engine))
 
-    q_gas = dynamics.point_force(crown, q, jnp.stack([jnp.zeros_like(gas_force), gas_force]))
+    q_total = dynamics.point_force(crown, q, jnp.stack([jnp.zeros_like(gas_force), gas_force]))
+    powers = {"gas": jnp.dot(q_total, qd)}
     pin, pin_velocity = jax.jvp(
         lambda q: dynamics.gudgeon_pin(engine, dynamics.unpack(mech, q)), (q,), (qd,)
     )
@@ -79,8 +243,29 @@ def evaluate(engine: Engine, model: Model, t, q, qd) -> Evaluation:
         "piston_velocity": pin_velocity[1],
         "gas_force": gas_force,
     }
-    powers = {"gas": jnp.dot(q_gas, qd)}
-    return Evaluation(generalised_force=q_gas, powers=powers, channels=channels)
+    rates = []
+    normal_power = jnp.zeros(())
+    if mech.conjunctions:
+        force, h_rate = _ring(engine, mech, q, qd, extras[0], p, pin_velocity[1], channels,
+                              powers)
+        q_total = q_total + force
+        rates.append(h_rate)
+    if mech.secondary_motion:
+        force, power = _skirt(engine, mech, q, qd, c, cd, pin_velocity[1], channels, powers)
+        q_total, normal_power = q_total + force, normal_power + power
+        channels.update(piston_lateral=c["lateral"], piston_tilt=c["tilt"])
+    if mech.journal_motion:
+        force, power = _bearings(engine, mech, q, qd, cd["phi"], channels, powers)
+        q_total, normal_power = q_total + force, normal_power + power
+        channels["flywheel_nodding_velocity"] = engine.masses.flywheel_radius * cd["ax"]
+    if mech.secondary_motion or mech.journal_motion:
+        powers["film_normal"] = normal_power
+    return Evaluation(
+        generalised_force=q_total,
+        extra_rates=jnp.stack(rates) if rates else jnp.zeros((0,), q.dtype),
+        powers=powers,
+        channels=channels,
+    )
 
 
 def drive_torque(engine: Engine, omega) -> jax.Array:
@@ -88,8 +273,3 @@ def drive_torque(engine: Engine, omega) -> jax.Array:
     T = T_load + k_gov (omega - omega_set)."""
     op = engine.operating
     return op.load_torque + op.governor_gain * (omega - op.speed)
-
-
-def power_names(model: Model) -> tuple[str, ...]:
-    """Names of the powers `evaluate` returns (static), accumulated into energies."""
-    return ("gas",)

@@ -108,9 +108,9 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     grid, final = ys[:n], ys[n]
 
     def at(phi, y):
-        t, q_rest, qd, _ = layout.split(y)
+        t, q_rest, qd, extras, _ = layout.split(y)
         q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-        ev = model_lib.evaluate(engine, model, t, q, qd)
+        ev = model_lib.evaluate(engine, model, t, q, qd, extras)
         return t, qd[0], ev.channels
 
     t, omega, channels = jax.vmap(at)(phi, grid)
@@ -118,14 +118,14 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     channels = {"time": t, "crank_angle": theta_deg, "speed": omega, **channels}
 
     def mechanical(phi, y):
-        _, q_rest, qd, _ = layout.split(y)
+        _, q_rest, qd, _, _ = layout.split(y)
         q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
         return dynamics.energies(engine, mech, q, qd)
 
     t0_kin, t0_pot = mechanical(phi[0], y0)
     t1_kin, t1_pot = mechanical(phi[0] + CYCLE, final)
-    energies = dict(zip(layout.power_names, layout.split(final)[3], strict=True))
-    frictions = {k: v for k, v in energies.items() if k not in ("gas", "load")}
+    energies = dict(zip(layout.power_names, layout.split(final)[4], strict=True))
+    frictions = {k: v for k, v in energies.items() if k not in ("gas", "load", "film_normal")}
     losses = {
         **{k: -v for k, v in frictions.items()},  # friction powers are negative (dissipated)
         "total": -sum(frictions.values(), jnp.zeros(())),
@@ -134,6 +134,8 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
         "kinetic_energy_change": t1_kin - t0_kin,
         "potential_energy_change": t1_pot - t0_pot,
     }
+    if "film_normal" in energies:
+        losses["film_normal_work"] = -energies["film_normal"]  # squeeze-film dissipation
     ok = jnp.all(jnp.isfinite(ys))
     stats = {"accepted_steps": n_acc, "rejected_steps": n_rej}
     if residual is not None:

@@ -49,13 +49,15 @@ class Numerics(eqx.Module):
 class Layout(eqx.Module):
     """Where each quantity sits in the flat solver state, and its scale (state = SI/scale).
 
-    The flat state is [t, q (without phi), qd (with omega first), energy accumulators].
+    The flat state is [t, q (without phi), qd (omega first), extras, energy accumulators];
+    the periodic part is q, qd and extras.
     """
 
     mechanism: Mechanism
     power_names: tuple[str, ...] = eqx.field(static=True)
     q_scale: jax.Array  # scales of the non-phi coordinates
     qd_scale: jax.Array  # scales of all coordinate rates
+    extra_scale: jax.Array  # scales of the first-order states (ring film)
     t_scale: jax.Array
     energy_scale: jax.Array
 
@@ -64,24 +66,31 @@ class Layout(eqx.Module):
         return self.mechanism.size - 1
 
     @property
+    def n_extra(self) -> int:
+        return len(model_lib.extra_names(self.mechanism))
+
+    @property
     def n_periodic(self) -> int:
-        """q (without phi) and qd: the components that repeat over a periodic cycle."""
-        return self.n_q + self.mechanism.size
+        return self.n_q + self.mechanism.size + self.n_extra
 
     def split(self, y):
-        n_q, n = self.n_q, self.mechanism.size
+        """(t, q_rest, qd, extras, energies) in SI from the scaled flat state."""
+        n_q, n, n_x = self.n_q, self.mechanism.size, self.n_extra
+        i = 1
         t = y[0] * self.t_scale
-        q_rest = y[1 : 1 + n_q] * self.q_scale
-        qd = y[1 + n_q : 1 + n_q + n] * self.qd_scale
-        energies = y[1 + n_q + n :] * self.energy_scale
-        return t, q_rest, qd, energies
+        q_rest = y[i : i + n_q] * self.q_scale
+        qd = y[i + n_q : i + n_q + n] * self.qd_scale
+        extras = y[i + n_q + n : i + n_q + n + n_x] * self.extra_scale
+        energies = y[i + n_q + n + n_x :] * self.energy_scale
+        return t, q_rest, qd, extras, energies
 
-    def join(self, t, q_rest, qd, energies):
+    def join(self, t, q_rest, qd, extras, energies):
         return jnp.concatenate(
             [
                 jnp.atleast_1d(t / self.t_scale),
                 q_rest / self.q_scale,
                 qd / self.qd_scale,
+                extras / self.extra_scale,
                 energies / self.energy_scale,
             ]
         )
@@ -103,6 +112,10 @@ _COORDINATE_SCALES = {
 }
 
 
+_EXTRA_SCALES = {"ring_film": lambda e: e.ring.roughness}
+_EXTRA_INITIAL = {"ring_film": 2e-6}  # m: a typical mid-stroke ring film to start from
+
+
 def make_layout(engine: Engine, model: model_lib.Model) -> Layout:
     mech = model.mechanism
     omega0 = engine.operating.speed
@@ -110,21 +123,25 @@ def make_layout(engine: Engine, model: model_lib.Model) -> Layout:
         [_COORDINATE_SCALES[n](engine) for n in mech.coordinates[1:]], dtype=jnp.float64
     ).reshape(-1)
     qd_scale = jnp.concatenate([jnp.atleast_1d(omega0), q_scale * omega0])
+    extra_scale = jnp.asarray(
+        [_EXTRA_SCALES[n](engine) for n in model_lib.extra_names(mech)], dtype=jnp.float64
+    ).reshape(-1)
     return Layout(
         mechanism=mech,
         power_names=("load",) + model_lib.power_names(model),
         q_scale=q_scale,
         qd_scale=qd_scale,
+        extra_scale=extra_scale,
         t_scale=1.0 / omega0,
         energy_scale=jnp.maximum(CYCLE * jnp.abs(engine.operating.load_torque), 100.0),
     )
 
 
-def accelerations(engine: Engine, model: model_lib.Model, t, q, qd):
+def accelerations(engine: Engine, model: model_lib.Model, t, q, qd, extras):
     """Coordinate accelerations [SI], absorbed drive torque [N m] and the evaluation."""
     mech = model.mechanism
     mass, h = dynamics.lagrange_terms(engine, mech, q, qd)
-    ev = model_lib.evaluate(engine, model, t, q, qd)
+    ev = model_lib.evaluate(engine, model, t, q, qd, extras)
     rhs = h + ev.generalised_force
     if model.drive == "dynamometer":
         torque = model_lib.drive_torque(engine, qd[0])
@@ -142,14 +159,14 @@ def accelerations(engine: Engine, model: model_lib.Model, t, q, qd):
 def vector_field(phi, y, args):
     """d(state)/d(phi) of the scaled flat state."""
     engine, model, layout = args
-    t, q_rest, qd, _ = layout.split(y)
+    t, q_rest, qd, extras, _ = layout.split(y)
     q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-    qdd, torque, ev = accelerations(engine, model, t, q, qd)
+    qdd, torque, ev = accelerations(engine, model, t, q, qd, extras)
     omega = qd[0]
-    if model.drive == "prescribed_speed":
-        qdd = qdd.at[0].set(0.0)
     powers = jnp.stack([torque * omega] + [ev.powers[n] for n in layout.power_names[1:]])
-    return layout.join(1.0 / omega, qd[1:] / omega, qdd / omega, powers / omega)
+    return layout.join(
+        1.0 / omega, qd[1:] / omega, qdd / omega, ev.extra_rates / omega, powers / omega
+    )
 
 
 def _solver():
@@ -194,13 +211,16 @@ def initial_state(engine: Engine, layout: Layout) -> jax.Array:
     """Start of a transient: crank at the set speed, all other coordinates at rest."""
     n = layout.mechanism.size
     qd = jnp.zeros(n).at[0].set(engine.operating.speed)
-    return layout.join(0.0, jnp.zeros(n - 1), qd, jnp.zeros(len(layout.power_names)))
+    extras = jnp.asarray(
+        [_EXTRA_INITIAL[k] for k in model_lib.extra_names(layout.mechanism)], dtype=jnp.float64
+    ).reshape(-1)
+    return layout.join(0.0, jnp.zeros(n - 1), qd, extras, jnp.zeros(len(layout.power_names)))
 
 
 def reset_energies(layout: Layout, y):
     """Zero time and accumulators, keep the mechanical state (start of a new cycle)."""
-    t, q_rest, qd, e = layout.split(y)
-    return layout.join(jnp.zeros_like(t), q_rest, qd, jnp.zeros_like(e))
+    t, q_rest, qd, extras, e = layout.split(y)
+    return layout.join(jnp.zeros_like(t), q_rest, qd, extras, jnp.zeros_like(e))
 
 
 @eqx.filter_jit
@@ -247,6 +267,7 @@ def simulate(
     drive: str = "dynamometer",
     secondary_motion: bool = False,
     journal_motion: bool = False,
+    conjunctions: bool = False,
     rtol: float = 1e-7,
     atol: float = 1e-7,
     max_steps: int = 20_000,
@@ -267,6 +288,8 @@ def simulate(
         drive: "dynamometer" (load torque + speed governor) or "prescribed_speed".
         secondary_motion, journal_motion: model the piston's lateral motion and tilt,
             the crank journals' motion in the main bearings.
+        conjunctions: the ring film and the friction of ring, skirt and main bearings;
+            False gives the frictionless mechanism (energy balance of gas and load only).
         rtol, atol: tolerances on the scaled state (order-one variables).
         max_steps: solver step limit per cycle.
         n_save: output grid points per cycle (uniform in crank angle).
@@ -282,7 +305,9 @@ def simulate(
     from .config import validate
 
     validate(engine)
-    mechanism = Mechanism(secondary_motion=secondary_motion, journal_motion=journal_motion)
+    mechanism = Mechanism(
+        secondary_motion=secondary_motion, journal_motion=journal_motion, conjunctions=conjunctions
+    )
     numerics = Numerics(
         rtol=rtol,
         atol=atol,

@@ -15,6 +15,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.special import erfc
 
 _SQRT2 = math.sqrt(2.0)
@@ -51,40 +52,91 @@ def _f_quadrature(n, lam):
     return _INV_SQRT_2PI * jnp.sum(_W * jnp.exp(expo), axis=-1)
 
 
+def _log_f_quadrature_numpy(n: float, lam: np.ndarray) -> np.ndarray:
+    """log F_n by the same trapezoid rule as `_f_quadrature`, in NumPy and in log space
+    (no underflow at large lam); builds the tables at import."""
+    m = max(n, 0.5)
+    t_peak = 2.0 * m / (lam + np.sqrt(lam**2 + 4.0 * m))
+    log_t = np.log(t_peak)[:, None] + np.asarray(_V)[None, :]
+    expo = (n + 1.0) * log_t - 0.5 * (np.exp(log_t) + lam[:, None]) ** 2
+    expo = expo + np.log(np.asarray(_W))[None, :]
+    top = expo.max(axis=-1)
+    return np.log(_INV_SQRT_2PI) + top + np.log(np.sum(np.exp(expo - top[:, None]), axis=-1))
+
+
+# Tables of g_n(lam) = log F_n(lam) + lam^2 / 2 (smooth and slowly varying over the whole
+# range: F_n ~ phi(lam) lam^-(n+1) above, |lam|^n below) and of its exact slope
+# g_n' = lam - n F_{n-1} / F_n, evaluated by cubic Hermite interpolation. Step 0.005 puts
+# the interpolation error near 1e-12 relative (checked against quadrature in
+# tests/test_contact.py): exact to double precision in practice, and ~100x cheaper than the
+# 331-node quadrature in the conjunctions' hot path.
+_TABLE_LO, _TABLE_HI, _TABLE_STEP = -12.0, 40.0, 0.005
+_TABLE_LAM = np.linspace(_TABLE_LO, _TABLE_HI, round((_TABLE_HI - _TABLE_LO) / _TABLE_STEP) + 1)
+
+
+def _build_table(n: float):
+    log_f = _log_f_quadrature_numpy(n, _TABLE_LAM)
+    log_lower = _log_f_quadrature_numpy(n - 1.0, _TABLE_LAM)
+    g = log_f + 0.5 * _TABLE_LAM**2
+    slope = _TABLE_LAM - n * np.exp(log_lower - log_f)
+    return jnp.asarray(g), jnp.asarray(slope)
+
+
+_TABLES = {2.0: _build_table(2.0), 2.5: _build_table(2.5)}
+
+
+def _f_table(n: float, lam):
+    """F_n(lam) from the Hermite table of g_n (lam beyond the table: g_n extrapolated
+    linearly below, F underflows to 0 above)."""
+    g_tab, s_tab = _TABLES[n]
+    x = (jnp.clip(lam, _TABLE_LO, _TABLE_HI) - _TABLE_LO) / _TABLE_STEP
+    i = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, g_tab.shape[0] - 2)
+    u = x - i
+    h = _TABLE_STEP
+    g0, g1, s0, s1 = g_tab[i], g_tab[i + 1], s_tab[i] * h, s_tab[i + 1] * h
+    u2, u3 = u * u, u * u * u
+    g = (2 * u3 - 3 * u2 + 1) * g0 + (u3 - 2 * u2 + u) * s0 + (-2 * u3 + 3 * u2) * g1 \
+        + (u3 - u2) * s1
+    below = jnp.minimum(lam - _TABLE_LO, 0.0)  # linear extrapolation of g below the table
+    g = g + below * s_tab[0]
+    return jnp.exp(g - 0.5 * lam**2)
+
+
 def greenwood_tripp_F(n, lam):
     """Greenwood-Tripp statistical integral F_n(lam), exact (no curve fit).
 
     F_n(lam) = 1/sqrt(2 pi) int_lam^inf (s - lam)^n exp(-s^2/2) ds, for a Gaussian asperity
-    height distribution. Closed forms for n = 0, 1, 2 with Q(lam) = erfc(lam/sqrt 2)/2 and
+    height distribution. Closed forms for n = 0, 1 with Q(lam) = erfc(lam/sqrt 2)/2 and
     phi(lam) = exp(-lam^2/2)/sqrt(2 pi):
 
-        F_0 = Q,   F_1 = phi - lam Q,   F_2 = (1 + lam^2) Q - lam phi.
+        F_0 = Q,   F_1 = phi - lam Q,   F_2 = (1 + lam^2) Q - lam phi (lam <= 6).
 
-    Other n (5/2 in particular; it is a parabolic-cylinder function
-    Gamma(n+1) exp(-lam^2/4) D_{-n-1}(lam) / sqrt(2 pi) with no elementary form) by a fixed
-    331-node trapezoid rule in log(t), t = s - lam, accurate to ~1e-12 relative
-    for lam in [-15, 40] (beyond 40 it underflows to 0, correctly to double precision).
+    n = 2 and 5/2 (5/2 is a parabolic-cylinder function with no elementary form) come from
+    tables of the exact integral (the quadrature below, ~1e-12 relative) interpolated by
+    cubic Hermite with the exact slope dF_n/dlam = -n F_{n-1}: ~1e-12 relative for lam in
+    [-12, 40]. Other n by a fixed 331-node trapezoid rule in log(t), t = s - lam, accurate
+    to ~1e-12 relative for lam in [-15, 40] (beyond 40 it underflows to 0).
 
     Args:
-        n: exponent, -; a Python number (0, 1, 2 take the closed form) or an array >= 0.
+        n: exponent, -; a Python number (0, 1, 2, 2.5 take the fast paths) or an array >= 0.
         lam: film parameter h / sigma, -; any real (negative: film thinner than sigma).
 
     Returns:
         F_n(lam), -, broadcast over the arguments; smooth, positive, decreasing in lam.
     """
     lam = jnp.asarray(lam, jnp.float64)
-    if isinstance(n, int | float) and n in (0, 1, 2):
+    if isinstance(n, int | float) and n in (0, 1):
         q, phi = _gaussian_tail(lam)
-        if n == 0:
-            return q
-        if n == 1:
-            return phi - lam * q
-        # For lam > 6 the closed form loses digits to cancellation ((1 + lam^2) Q ~ lam phi):
-        # take the quadrature there (double where keeps both branches finite).
-        closed = (1.0 + lam**2) * q - lam * phi
+        return q if n == 0 else phi - lam * q
+    if isinstance(n, int | float) and n == 2:
+        # Closed form up to lam = 6; beyond, it loses digits to cancellation
+        # ((1 + lam^2) Q ~ lam phi) and the table takes over (double where: both finite).
+        q, phi = _gaussian_tail(lam)
         far = lam > 6.0
-        quad = _f_quadrature(2.0, jnp.where(far, lam, 7.0))
-        return jnp.where(far, quad, closed)
+        return jnp.where(far, _f_table(2.0, jnp.where(far, lam, 7.0)),
+                         (1.0 + lam**2) * q - lam * phi)
+    if isinstance(n, int | float) and float(n) in _TABLES:
+        return _f_table(float(n), lam)
     return _f_quadrature(n, lam)
 
 

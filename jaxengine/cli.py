@@ -1,0 +1,326 @@
+"""The `jaxengine` command: `jaxengine simulate [CONFIG.toml] [--set NAME=VALUE ...]`.
+
+Engineers' units at this edge only (`--set crank_offset_mm=6`, tables in bar, rpm, N m);
+everything behind it is SI. Bad input ends the run before anything is compiled or
+written, with exit code 2 and one line `jaxengine: error: ...` on stderr. Outputs are
+written into a hidden temporary sibling of the output folder and moved into place at the
+end, so an interrupted or failed run leaves no half-written folder.
+
+Each subcommand is one entry of `_COMMANDS`: a function adding its arguments and a
+function running it (`sweep`, `optimise` and `sensitivity` join the same table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+
+EXIT_USAGE = 2  # bad input of any kind (argparse's code for usage errors too)
+EXIT_IO = 1  # the run succeeded but its outputs could not be written
+_RPM = 2.0 * math.pi / 60.0
+_CYCLE = 4.0 * math.pi  # crank angle of one four-stroke cycle, rad
+_BALANCE = ("total", "gas_work", "load_work", "kinetic_energy_change", "potential_energy_change")
+
+
+class UsageError(Exception):
+    """Bad command-line input; its message becomes the single error line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one-line `UsageError`s."""
+
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        raise UsageError(message)
+
+
+def _say(message: str) -> None:
+    print(f"jaxengine: {message}", file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------- simulate: arguments
+
+
+def _cycles(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of cycles") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n}: allowed cycles >= 1")
+    return n
+
+
+def _add_simulate(sub) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="simulate one engine and write its channels, losses and figures",
+        description="Simulate the engine (default: the periodic steady state) and write "
+        "DIR/result.npz, DIR/summary.json, DIR/engine.toml and PNG figures.",
+    )
+    p.add_argument(
+        "config",
+        nargs="?",
+        metavar="CONFIG.toml",
+        help="engine file (keys with units, e.g. bore_mm); default: the Ricardo E6 preset",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a design parameter in its TOML unit, e.g. crank_offset_mm=6 (repeatable)",
+    )
+    p.add_argument(
+        "--cycles",
+        type=_cycles,
+        metavar="N",
+        help="run a transient of N cycles from rest and keep the last "
+        "(default: the periodic steady state)",
+    )
+    p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out/)")
+
+
+# ---------------------------------------------------------------- simulate: engine
+
+
+def _fixes_heat_release(path: Path) -> bool:
+    """Whether the TOML file sets `combustion.heat_release_j` (then it is not recalibrated)."""
+    from .units import FIELDS
+
+    doc = tomllib.loads(path.read_text(encoding="utf-8"))  # already parsed once by load
+    return FIELDS[("combustion", "heat_release")].key in doc.get("combustion", {})
+
+
+def _engine(config_path: str | None, overrides: dict):
+    """The engine to simulate: file or preset, overrides applied, checked, calibrated.
+
+    Raises:
+        ConfigError: any bad key, unit, value or combination.
+    """
+    from . import config, gas, params, presets
+
+    if config_path is None:
+        engine, fixed = presets.ricardo_e6(calibrate=False), False
+    else:
+        path = Path(config_path)
+        engine = config.load(path, calibrate=False)
+        fixed = _fixes_heat_release(path)
+    engine = params.with_params(engine, **overrides)
+    config.validate(engine)
+    return engine if fixed else gas.calibrate_heat_release(engine)
+
+
+def _check_out(out: Path) -> None:
+    """Refuse an output path that cannot become a folder, before any work is done."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder")
+    existing = out
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {out}: cannot write in {existing}")
+
+
+# ---------------------------------------------------------------- simulate: run and report
+
+
+def _simulate(engine, cycles: int | None, options: dict):
+    """Run `simulate`, reporting progress on stderr."""
+    from . import simulate
+
+    start = time.perf_counter()
+    if cycles is None:
+        _say(
+            "simulating the periodic steady state (shooting on one cycle; "
+            "the first run on this machine compiles for a while) ..."
+        )
+        result = simulate(engine, **options)
+    else:
+        _say(f"simulating {cycles} cycle(s) from rest ...")
+
+        def progress(k: int, n: int) -> None:
+            _say(f"cycle {k}/{n} done, {time.perf_counter() - start:.1f} s")
+
+        result = simulate(engine, cycles=cycles, progress=progress, **options)
+    _say(f"simulation done in {time.perf_counter() - start:.1f} s")
+    return result
+
+
+def summary_rows(result, engine) -> list[tuple[str, str, str]]:
+    """(quantity, value, unit) rows of the stdout summary, in engineers' units."""
+    import numpy as np
+
+    from .kinematics import displacement_volume
+
+    ch, losses = result.channels, {k: float(v) for k, v in result.losses.items()}
+    rows = []
+    if "speed" in ch:
+        mean = 1.0 / np.mean(1.0 / np.asarray(ch["speed"]))  # time mean on an angle grid
+        rows.append(("mean crank speed", f"{mean / _RPM:.1f}", "rpm"))
+    if "load_work" in losses:
+        rows.append(("brake torque (mean)", f"{losses['load_work'] / _CYCLE:.2f}", "N m"))
+    if "gas_pressure" in ch:
+        p = np.asarray(ch["gas_pressure"])
+        k = int(np.argmax(p))
+        angle = float(np.asarray(ch["crank_angle"])[k])
+        rows.append(("peak cylinder pressure", f"{p[k] / 1e5:.2f}", f"bar at {angle:.1f} deg"))
+    for key in ("gas_work", "load_work", "kinetic_energy_change"):
+        if key in losses:
+            rows.append((key.replace("_", " "), f"{losses[key]:.3f}", "J/cycle"))
+    friction = [k for k in losses if k not in _BALANCE]
+    volume = float(displacement_volume(engine.geometry))
+    for key in friction + (["total"] if friction else []):
+        fmep = losses[key] / volume / 1e5
+        rows.append(
+            (f"friction loss: {key}", f"{losses[key]:.4f}", f"J/cycle  (FMEP {fmep:.4f} bar)")
+        )
+    return rows
+
+
+def _table(rows, title: str) -> str:
+    width = max(len(r[0]) for r in rows)
+    vwidth = max(len(r[1]) for r in rows)
+    lines = [title] + [f"  {q:<{width}}  {v:>{vwidth}}  {u}" for q, v, u in rows]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- simulate: outputs
+
+
+def _write(result, engine, folder: Path) -> list[Path]:
+    """Everything a run writes, into `folder` (which exists and is empty)."""
+    from . import config, plotting
+
+    result.save(str(folder))
+    config.dump(engine, folder / "engine.toml")
+    return plotting.write_figures(result, engine, folder)
+
+
+def _publish(tmp: Path, out: Path) -> None:
+    """Move the finished files of `tmp` into `out` (one rename when `out` is new)."""
+    from .plotting import FIGURES
+
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    made = {f.name for f in tmp.iterdir()}
+    for name in FIGURES:  # figures of an earlier run whose channels this run lacks
+        stale = out / f"{name}.png"
+        if stale.name not in made and stale.is_file():
+            stale.unlink()
+    for f in tmp.iterdir():
+        os.replace(f, out / f.name)
+
+
+def write_outputs(result, engine, out: Path) -> list[Path]:
+    """Write a run's files to `out` atomically enough: via a temporary sibling folder.
+
+    Returns:
+        The paths of the files as they lie in `out`.
+    """
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        tmp.chmod(0o777 & ~umask)  # mkdtemp's 0700 would become the output folder's mode
+        names = [p.name for p in _write(result, engine, tmp)]
+        _publish(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return [out / n for n in ["result.npz", "summary.json", "engine.toml", *names]]
+
+
+def _run_simulate(args, options: dict) -> int:
+    import equinox as eqx
+
+    from .config import ConfigError, parse_set
+    from .results import SimulationError
+
+    out = Path(args.out).absolute()
+    _check_out(out)
+    try:
+        overrides = parse_set(args.set)
+    except ConfigError as exc:
+        text = str(exc)
+        raise UsageError(text if text.startswith("--set") else f"--set {text}") from None
+    try:
+        engine = _engine(args.config, overrides)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        result = _simulate(engine, args.cycles, options)
+    except (SimulationError, ConfigError, eqx.EquinoxRuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"simulation failed: {first}") from None
+    title = f"jaxengine simulate: {args.config or 'Ricardo E6 preset'}" + (
+        f" (last of {args.cycles} cycles)" if args.cycles else " (periodic steady state)"
+    )
+    print(_table(summary_rows(result, engine), title), flush=True)
+    try:
+        paths = write_outputs(result, engine, out)
+    except OSError as exc:
+        _say(f"error: cannot write {args.out}: {exc.strerror or exc}")
+        return EXIT_IO
+    figures = sum(p.suffix == ".png" for p in paths)
+    print(f"wrote {args.out}: result.npz, summary.json, engine.toml and {figures} figures")
+    return 0
+
+
+# ---------------------------------------------------------------- parser and entry point
+
+_COMMANDS: dict[str, tuple[Callable, Callable]] = {
+    "simulate": (_add_simulate, _run_simulate),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `jaxengine` argument parser (one subparser per entry of `_COMMANDS`)."""
+    parser = _Parser(
+        prog="jaxengine",
+        description="Differentiable piston-conrod-crank tribo-dynamics (JAX).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add, _ in _COMMANDS.values():
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None, *, simulate_options: dict | None = None) -> int:
+    """Run the `jaxengine` command line.
+
+    Args:
+        argv: the arguments after the program name (default `sys.argv[1:]`).
+        simulate_options: extra keyword arguments for `jaxengine.simulate` (model flags,
+            numerics) for embedding and tests; the command line itself takes none.
+
+    Returns:
+        The exit code: 0 on success, 2 on bad input, 1 when outputs cannot be written.
+    """
+    try:
+        args = build_parser().parse_args(argv)
+        from ._cache import enable_compilation_cache
+
+        enable_compilation_cache()
+        _, run = _COMMANDS[args.command]
+        return run(args, dict(simulate_options or {}))
+    except UsageError as exc:
+        print(f"jaxengine: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_USAGE
+    except SystemExit as exc:  # --help, --version
+        return exc.code if isinstance(exc.code, int) else 0
+    except KeyboardInterrupt:
+        print("jaxengine: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
