@@ -131,85 +131,92 @@ def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels,
 
 
 def _skirt(engine: Engine, mech, q, qd, c, cd, piston_velocity, channels, powers):
-    """Thrust and anti-thrust skirt films: lateral force, moment and friction."""
+    """Thrust and anti-thrust skirt films: lateral force, moment and friction.
+
+    Both sides come from one vmapped call of the same law (compiled once)."""
     skirt = engine.skirt
     eta = _viscosity(engine, engine.lubricant.liner_temperature)
-    total = jnp.zeros_like(q)
-    normal_power = jnp.zeros(())
-    z_mid = skirt.top_above_pin - 0.5 * skirt.length
-    radius = 0.5 * engine.geometry.bore
-    for side, name in ((1.0, "thrust"), (-1.0, "antithrust")):
-        res = tribology.skirt_side(
+    sides = jnp.array([1.0, -1.0])
+    res = jax.vmap(
+        lambda side: tribology.skirt_side(
             side, eta, piston_velocity, c["lateral"], c["tilt"], cd["lateral"], cd["tilt"],
             skirt, engine.surfaces,
         )
-        normal = dynamics.coordinate_torque(mech, "lateral", res.force_x) + \
-            dynamics.coordinate_torque(mech, "tilt", res.moment)
-
-        def surface_point(q, side=side):
-            return dynamics.piston_point(engine, dynamics.unpack(mech, q), z_mid, side * radius)
-
-        force = jnp.zeros_like(q)
+    )(sides)
+    normal = dynamics.coordinate_torque(mech, "lateral", jnp.sum(res.force_x)) + \
+        dynamics.coordinate_torque(mech, "tilt", jnp.sum(res.moment))
+    total = normal
+    z_mid = skirt.top_above_pin - 0.5 * skirt.length
+    radius = 0.5 * engine.geometry.bore
+    for k, name in enumerate(("thrust", "antithrust")):
         if mech.conjunctions:
+            def surface_point(q, side=sides[k]):
+                return dynamics.piston_point(engine, dynamics.unpack(mech, q), z_mid,
+                                             side * radius)
+
+            friction = res.friction[k]
             force = dynamics.point_force(
-                surface_point, q, jnp.stack([jnp.zeros_like(res.friction), res.friction])
+                surface_point, q, jnp.stack([jnp.zeros_like(friction), friction])
             )
             powers[f"skirt_{name}"] = jnp.dot(force, qd)
-        normal_power = normal_power + jnp.dot(normal, qd)
-        total = total + normal + force
+            total = total + force
         channels.update({
-            f"skirt_{name}_film": res.min_film,
-            f"skirt_{name}_squeeze_velocity": res.squeeze_velocity,
-            f"skirt_{name}_squeeze_roll": res.squeeze_roll,
-            f"skirt_{name}_friction": res.friction,
-            f"skirt_{name}_friction_coefficient": res.friction_coefficient,
-            f"skirt_{name}_power_loss": res.power_loss,
-            f"skirt_{name}_load": res.hydro_load + res.asperity_load,
-            f"skirt_{name}_asperity_load": res.asperity_load,
+            f"skirt_{name}_film": res.min_film[k],
+            f"skirt_{name}_squeeze_velocity": res.squeeze_velocity[k],
+            f"skirt_{name}_squeeze_roll": res.squeeze_roll[k],
+            f"skirt_{name}_friction": res.friction[k],
+            f"skirt_{name}_friction_coefficient": res.friction_coefficient[k],
+            f"skirt_{name}_power_loss": res.power_loss[k],
+            f"skirt_{name}_load": res.hydro_load[k] + res.asperity_load[k],
+            f"skirt_{name}_asperity_load": res.asperity_load[k],
         })
-    return total, normal_power
+    return total, jnp.dot(normal, qd)
 
 
 def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
-    """Three main bearings: film forces on the journals and friction torques on the crank."""
+    """Three main bearings: film forces on the journals and friction torques on the crank.
+
+    The three bearings come from one vmapped call of the law (compiled once)."""
     b, surf = engine.bearings, engine.surfaces
     eta = _viscosity(engine, b.inlet_temperature)
-    total = jnp.zeros_like(q)
-    normal_power = jnp.zeros(())
-    for i in range(3):
-        z = b.positions[i]
 
-        def centre(q, z=z):
-            c = dynamics.unpack(mech, q)
-            return dynamics.journal_centre(engine, c, z) - jnp.stack(
-                [engine.geometry.crank_offset, jnp.zeros(())]
-            )
+    def centre(q, z):
+        c = dynamics.unpack(mech, q)
+        return dynamics.journal_centre(engine, c, z) - jnp.stack(
+            [engine.geometry.crank_offset, jnp.zeros(())]
+        )
 
-        e, v = jax.jvp(centre, (q,), (qd,))
+    def one(z):
+        e, v = jax.jvp(lambda q: centre(q, z), (q,), (qd,))
         res = tribology.journal_bearing(
             eta, omega, b.radius, b.length, b.clearance, e[0], e[1], v[0], v[1], b.roughness,
             b.composite_modulus, surf.eta_sigma_beta, surf.sigma_over_beta,
             eyring_stress=surf.eyring_stress, boundary_coefficient=surf.boundary_coefficient,
         )
-        normal = dynamics.point_force(centre, q, jnp.stack([res.force_x, res.force_y]))
-        normal_power = normal_power + jnp.dot(normal, qd)
-        total = total + normal
+        normal = dynamics.point_force(lambda q: centre(q, z), q,
+                                      jnp.stack([res.force_x, res.force_y]))
+        return e, res, normal
+
+    e, res, normal = jax.vmap(one)(b.positions)
+    normal = jnp.sum(normal, axis=0)
+    total = normal
+    for i in range(3):
         name = f"bearing{i + 1}"
         if mech.conjunctions:
-            friction = dynamics.coordinate_torque(mech, "phi", res.friction_torque)
+            friction = dynamics.coordinate_torque(mech, "phi", res.friction_torque[i])
             powers[name] = jnp.dot(friction, qd)
             total = total + friction
         channels.update({
-            f"{name}_x": e[0], f"{name}_y": e[1],
-            f"{name}_eccentricity": res.eccentricity_ratio,
-            f"{name}_radial_velocity": res.radial_velocity,
-            f"{name}_friction_coefficient": res.friction_coefficient,
-            f"{name}_friction_torque": res.friction_torque,
-            f"{name}_power_loss": res.power_loss,
-            f"{name}_min_film": res.min_film,
-            f"{name}_load": jnp.hypot(res.force_x, res.force_y),
+            f"{name}_x": e[i, 0], f"{name}_y": e[i, 1],
+            f"{name}_eccentricity": res.eccentricity_ratio[i],
+            f"{name}_radial_velocity": res.radial_velocity[i],
+            f"{name}_friction_coefficient": res.friction_coefficient[i],
+            f"{name}_friction_torque": res.friction_torque[i],
+            f"{name}_power_loss": res.power_loss[i],
+            f"{name}_min_film": res.min_film[i],
+            f"{name}_load": jnp.hypot(res.force_x[i], res.force_y[i]),
         })
-    return total, normal_power
+    return total, jnp.dot(normal, qd)
 
 
 _FLANK_SWITCH_SPEED = 0.05  # m/s: width of the smooth ring-flank switch at the reversals

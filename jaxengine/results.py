@@ -81,11 +81,12 @@ def _failure_message(ys_grid, theta_deg, codes, newton_residual, newton_tol):
         if code != diffrax.RESULTS.successful:
             bad = ~np.all(np.isfinite(ys_grid), axis=1)
             where = (
-                f"at crank angle {theta_deg[np.argmax(bad)]:.1f} deg of the kept cycle"
+                f"at crank angle {theta_deg[max(np.argmax(bad) - 1, 0)]:.1f}"
+                f"..{theta_deg[np.argmax(bad)]:.1f} deg of the kept cycle"
                 if k == len(codes) - 1 and bad.any()
                 else f"in cycle {k + 1}"
             )
-            return f"solver failed {where}: {code.error_message}"
+            return f"solver failed {where}: {diffrax.RESULTS[code]}"
     if not np.all(np.isfinite(ys_grid)):
         first = np.argmax(~np.all(np.isfinite(ys_grid), axis=1))
         return f"non-finite state at crank angle {theta_deg[first]:.1f} deg"

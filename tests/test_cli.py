@@ -150,7 +150,7 @@ def test_every_figure_draws_from_synthetic_channels(tmp_path):
     channels["piston_velocity"] = -11.0 * np.sin(np.deg2rad(theta))
     base = types.SimpleNamespace(channels=dict(channels), losses={"total": 0.0})
     engine = je.presets.ricardo_e6(calibrate=False)
-    foundation = {p.stem for p in plotting.write_figures(base, engine, tmp_path)}
+    foundation = {p.stem for p in plotting.write_figures(base, engine, tmp_path, dpi=40)}
     assert foundation == {"pressure", "pv_diagram", "piston_kinematics", "crank_speed"}
 
     extra = [
@@ -176,9 +176,9 @@ def test_every_figure_draws_from_synthetic_channels(tmp_path):
     channels.update({name: 1e-6 * wave for name in extra})
     losses = {k: 1.0 for k in ("ring", "skirt_thrust", "skirt_antithrust", "bearing1")}
     full = types.SimpleNamespace(channels=channels, losses=losses)
-    written = plotting.write_figures(full, engine, tmp_path)
+    written = plotting.write_figures(full, engine, tmp_path, dpi=40)
     assert {p.stem for p in written} == set(plotting.FIGURES)
-    assert all(p.stat().st_size > 1000 for p in written)
+    assert all(p.stat().st_size > 500 for p in written)
 
 
 def test_cache_helper_respects_opt_out(monkeypatch):
@@ -189,3 +189,25 @@ def test_cache_helper_respects_opt_out(monkeypatch):
     monkeypatch.delenv("JAXENGINE_NO_CACHE")
     monkeypatch.setenv("JAXENGINE_CACHE_DIR", "/some/where")
     assert _cache.cache_dir() == Path("/some/where")
+
+
+def test_simulation_failure_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    """A SimulationError (here faked, so nothing compiles) is bad input too: exit 2."""
+    path = tmp_path / "engine.toml"
+    path.write_text("[combustion]\nheat_release_j = 1000\n")  # fixed: no calibration either
+
+    def fail(engine, **kwargs):
+        raise je.SimulationError("solver failed at crank angle 12.0 deg of the kept cycle")
+
+    monkeypatch.setattr(je, "simulate", fail)
+    code, err, out = _bad(capsys, ["simulate", str(path)], tmp_path)
+    assert code == 2
+    assert err[-1].startswith("jaxengine: error: simulation failed: solver failed"), err
+    assert sum(line.startswith("jaxengine: error") for line in err) == 1
+    assert not out.exists() and not list(tmp_path.glob(".*partial"))
+
+
+def test_out_that_is_a_file_is_refused(tmp_path, capsys):
+    (tmp_path / "out").write_text("not a folder")
+    code, err, _ = _bad(capsys, ["simulate"], tmp_path)
+    assert code == 2 and len(err) == 1 and "not a folder" in err[0], err

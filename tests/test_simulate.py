@@ -1,0 +1,179 @@
+"""`je.simulate` on the foundation model (rigid crank train, no tribological coupling).
+
+Answers written down independently: the energy balance (first law of the mechanism),
+the polytropic invariant p V^n of a motored cycle, the calibrated brake torque, the
+dynamometer's closed-form mean speed, central finite differences of the gradient, and
+vmap against separate calls. The session fixtures in conftest.py share one compile.
+"""
+
+import json
+import math
+import re
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxengine as je
+from jaxengine import kinematics
+
+CYCLE = 4.0 * math.pi
+
+
+def balance_residual(losses):
+    """(gas work - load work - kinetic and potential energy change) / gas work."""
+    lhs = losses["gas_work"] - losses["load_work"]
+    rhs = losses["kinetic_energy_change"] + losses["potential_energy_change"]
+    return float(abs(lhs - rhs) / losses["gas_work"])
+
+
+def test_periodic_energy_balance(periodic):
+    assert bool(periodic.ok), periodic.failure
+    # Without friction the gas work goes into the load and the mechanism's energy. The
+    # two sides are accumulated in the same ODE at rtol 1e-10 on a 500 J scale; what is
+    # left is the closed-loop energy error of the solver (measured 3e-9). 1e-4 is the
+    # specification (a missing inertia or gas-force term would show at >1e-2).
+    assert balance_residual(periodic.losses) < 1e-4
+    # On the periodic orbit the mechanism's energy returns: the change is the periodicity
+    # residual (~1e-12 of omega) times 2 T ~ 3e4 J.
+    assert abs(float(periodic.losses["kinetic_energy_change"])) < 1e-6
+
+
+def test_transient_energy_balance(transient2):
+    assert bool(transient2.ok), transient2.failure
+    # From rest the flywheel speeds up: the kinetic-energy change is a real term here
+    # (~18 J). Same solver-error argument and specification as the periodic balance.
+    assert float(transient2.losses["kinetic_energy_change"]) > 1.0
+    assert balance_residual(transient2.losses) < 1e-4
+
+
+def test_motored_cycle_is_polytropic(engine, foundation):
+    zero = jnp.zeros_like(engine.combustion.heat_release)
+    motored = eqx.tree_at(lambda e: e.combustion.heat_release, engine, zero)
+    result = je.simulate(motored, **foundation)
+    assert bool(result.ok), result.failure
+    theta_deg = np.asarray(result.channels["crank_angle"])
+    closed = np.abs(theta_deg) <= 170.0  # IVC/EVO at -+180 deg; blends lie outside
+    theta = np.radians(theta_deg[closed])
+    c = engine.combustion
+    volume = kinematics.cylinder_volume(theta, engine.geometry, c.compression_ratio)
+    invariant = np.asarray(result.channels["gas_pressure"])[closed] * volume**c.polytropic_index
+    # With no heat release the first law gives p V^n = p_IVC V_IVC^n exactly; the table's
+    # cumulative Simpson sum adds zeros, the 2 deg output grid lands on table nodes where
+    # the Hermite interpolant is exact. What remains is roundoff (measured ~1e-15):
+    # 1e-6 is the specification.
+    np.testing.assert_allclose(invariant, invariant[0], rtol=1e-6)
+    np.testing.assert_allclose(
+        invariant[0], c.intake_pressure * np.max(volume) ** c.polytropic_index, rtol=1e-2
+    )  # ~p_IVC V_BDC^n (the grid stops 10 deg short of BDC: V within 1 %)
+    # Motored, the cycle's net work is negative (pumping loop): the dynamometer drives.
+    assert float(result.losses["gas_work"]) < 0
+
+
+def test_steady_brake_torque(engine, periodic):
+    torque = float(periodic.losses["load_work"]) / CYCLE
+    # The preset's heat release is calibrated so the table's p dV integral is 4 pi x
+    # 40 N m; the simulation integrates the same gas force through the dynamics. They
+    # differ by quadrature (Simpson on 0.25 deg vs the ODE, measured 1e-8 relative) and
+    # the periodicity residual. 1e-3 is the specification.
+    np.testing.assert_allclose(torque, float(engine.operating.load_torque), rtol=1e-3)
+
+
+def test_dynamometer_mean_speed(engine, periodic):
+    """Closed form: load work = 4 pi T_load + k_gov (integral of omega - omega_set) dphi,
+    and the channel mean over the uniform crank-angle grid is that integral / 4 pi."""
+    op = engine.operating
+    mean = float(jnp.mean(periodic.channels["speed"]))
+    expected = op.speed + (periodic.losses["load_work"] - CYCLE * op.load_torque) / (
+        CYCLE * op.governor_gain
+    )
+    # The grid mean of a smooth periodic function is spectrally accurate (engine orders
+    # < 90 fully resolved on 360 points); the load work is the ODE's accumulator at rtol
+    # 1e-10. 1e-9 relative to 188 rad/s is ~2e-7 rad/s, 10x the solver noise.
+    np.testing.assert_allclose(mean, float(expected), rtol=1e-9)
+
+
+def _mean_speed(engine, foundation):
+    def f(x):
+        e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
+        return jnp.mean(je.simulate(e, **foundation).channels["speed"])
+
+    return f
+
+
+@pytest.mark.slow
+def test_gradient_matches_finite_differences(engine, foundation):
+    """d(cycle-mean speed)/d(crank_offset, compression_ratio) of the periodic orbit.
+
+    The heat release is not recalibrated by `with_params`, so both parameters change the
+    gas work and, through the governor, the mean speed (the closed form above).
+    """
+    x0 = jnp.array([6e-3, 8.5])  # 6 mm: at 0 the offset derivative vanishes by symmetry
+    grad = np.asarray(jax.grad(_mean_speed(engine, foundation))(x0))  # at rtol 1e-10
+    # The reference: fourth-order central differences,
+    # f' = (8 (f(h) - f(-h)) - (f(2h) - f(-2h))) / 12h, error ~ 1.5 delta / h + h^4 f^(5) / 30
+    # with delta the solver noise of f (its step sequence changes with the parameter).
+    # At rtol 1e-10 delta ~ 5e-8 rad/s: the gas-work quadrature error ~1e-5 J passed
+    # through the governor (1 / (4 pi k) = 0.01 rad/s/J). The mean speed is insensitive
+    # to the crank offset (0.46 rad/s/m), so that noise alone is 3e-5 of the derivative at
+    # h = 5 mm (measured 2.7e-5). The reference is therefore solved at rtol = atol = 1e-12
+    # (delta ~100x smaller, the method is 5th order): noise ~3e-7, truncation (length
+    # scale l + r = 0.3 m) ~1e-8. Compression ratio: f' = 0.19 rad/s, h = 0.1, noise
+    # ~1e-8 and truncation ~1e-7 relative.
+    reference = _mean_speed(engine, {**foundation, "rtol": 1e-12, "atol": 1e-12})
+    steps = np.array([5e-3, 0.1])
+    for i, h in enumerate(steps):
+        d = np.zeros(2)
+        d[i] = h
+        v = {k: float(reference(x0 + k * d)) for k in (-2, -1, 1, 2)}
+        fd = (8 * (v[1] - v[-1]) - (v[2] - v[-2])) / (12 * h)
+        # 1e-5: the specification; measured 5e-7 (offset) and 1e-7 (compression ratio),
+        # the AD gradient's own rtol-1e-10 discretisation error included.
+        np.testing.assert_allclose(grad[i], fd, rtol=1e-5, err_msg=f"parameter {i}")
+
+
+@pytest.mark.slow
+def test_vmap_equals_separate_calls(engine, foundation):
+    offsets = jnp.linspace(0.0, 12e-3, 8)
+
+    def run(x):
+        r = je.simulate(je.with_params(engine, crank_offset=x), **foundation)
+        return r.losses["gas_work"], r.losses["load_work"], r.channels["speed"]
+
+    batched = jax.vmap(run)(offsets)
+    for k, x in enumerate(offsets):
+        single = run(x)
+        for name, b, s in zip(("gas_work", "load_work", "speed"), batched, single, strict=True):
+            # Batched diffrax solves keep each member's own step sequence; the batched
+            # Newton loop runs until the slowest member converges, moving converged ones
+            # by < their 1e-12 residual. 1e-9 is the specification.
+            np.testing.assert_allclose(b[k], s, rtol=1e-9, err_msg=f"{name} at {float(x)}")
+
+
+def test_save_writes_channels_and_summary(periodic, tmp_path):
+    periodic.save(str(tmp_path / "out"))
+    with np.load(tmp_path / "out" / "result.npz") as data:
+        assert set(data.files) == set(periodic.channels)
+        for name, value in periodic.channels.items():
+            np.testing.assert_array_equal(data[name], np.asarray(value), err_msg=name)
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert set(summary["losses_J"]) == set(periodic.losses)
+    for name, value in periodic.losses.items():
+        assert summary["losses_J"][name] == float(value), name  # JSON keeps float64 exactly
+    assert summary["ok"] is True
+
+
+def test_solver_failure(engine, foundation):
+    settings = {**foundation, "max_steps": 5}  # a cycle needs ~200 steps
+    with pytest.raises(je.SimulationError, match=r"crank angle -?\d+(\.\d+)? deg"):
+        je.simulate(engine, cycles=1, **settings)
+    result = je.simulate(engine, cycles=1, throw=False, **settings)
+    assert not bool(result.ok)
+    assert re.search(r"crank angle", result.failure)
+
+
+def test_zero_cycles_is_rejected(engine, foundation):
+    with pytest.raises(ValueError, match="cycles"):
+        je.simulate(engine, cycles=0, **foundation)
