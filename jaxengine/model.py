@@ -79,6 +79,12 @@ def power_names(model: Model) -> tuple[str, ...]:
     return tuple(names)
 
 
+def _finite_or(x, fallback):
+    """x where finite, else fallback (keeps root finds and linear solves well-posed)."""
+    ok = jnp.isfinite(x)
+    return jnp.where(ok, x, fallback)
+
+
 def _viscosity(engine: Engine, temperature_c):
     lub = engine.lubricant
     return tribology.vogel_viscosity(temperature_c, a=lub.vogel_a, b=lub.vogel_b, c=lub.vogel_c)
@@ -107,8 +113,12 @@ def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels,
     p_behind = p_cc + (p_gas - p_cc) * upstroke
     applied = (ring.elastic_pressure + p_behind - p_cc) * face_area
     required = applied - w_asperity
+    # A failing implicit stage can hand the vector field non-finite states; the root finds
+    # inside the ring law must see finite numbers so the solver can reject the step.
+    u, h_ring, required = (_finite_or(x, 1.0) for x in (u, h_ring, required))
     h_rate = tribology.ring_squeeze_velocity(
-        thermal.viscosity, u, h_ring, required, ring.crown_radius, circumference
+        thermal.viscosity, u, h_ring, required, ring.crown_radius, circumference,
+        max_separation_speed=_RING_SEPARATION_SPEED, separation_damping=_RING_SEPARATION_DAMPING,
     )
     res = tribology.ring_conjunction(
         thermal.viscosity, u, h_ring, h_rate, ring, engine.surfaces, circumference
@@ -220,6 +230,12 @@ def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
 
 
 _FLANK_SWITCH_SPEED = 0.05  # m/s: width of the smooth ring-flank switch at the reversals
+# When the asperities alone carry more than the ring pushes, no film solution exists and
+# the ring lifts off at about this speed [m/s] plus |excess load| / damping [N s/m]: a few
+# mm/s, the order of the ring's real radial speeds (1 um in ~1 ms), keeps the film state's
+# dynamics smooth (the law's default, 1 m/s, makes the ODE needlessly stiff).
+_RING_SEPARATION_SPEED = 5e-3
+_RING_SEPARATION_DAMPING = 1e5
 
 
 def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:

@@ -26,16 +26,24 @@ MECHANISMS = {
 # piston lateral motion within the 50 um skirt clearance, a tilt of that clearance over
 # the 20 mm skirt, journal motion within the 30 um bearing clearance, axis tilts of that
 # over ~0.1 m. Rates are these times the crank speed (188.5 rad/s).
-SCALE = {"phi": 2 * np.pi, "lateral": 50e-6, "tilt": 2.5e-3, "jx": 30e-6, "jy": 30e-6,
-         "ax": 3e-4, "ay": 3e-4}
+SCALE = {
+    "phi": 2 * np.pi,
+    "lateral": 50e-6,
+    "tilt": 2.5e-3,
+    "jx": 30e-6,
+    "jy": 30e-6,
+    "ax": 3e-4,
+    "ay": 3e-4,
+}
 OMEGA = 188.5
 
 
 @pytest.fixture(scope="module")
 def offset_engine():
     """The preset with both offsets non-zero, so no term vanishes by symmetry."""
-    return je.with_params(je.presets.ricardo_e6(calibrate=False), crank_offset=6e-3,
-                          pin_offset=1e-3)
+    return je.with_params(
+        je.presets.ricardo_e6(calibrate=False), crank_offset=6e-3, pin_offset=1e-3
+    )
 
 
 def random_states(mechanism, n, seed):
@@ -110,8 +118,15 @@ def test_free_mechanism_conserves_energy(offset_engine, name):
     # 0.05 s is 1.5 crank revolutions at ~190 rad/s: every phase of the rod swing is seen.
     # The free piston drifts laterally in the secondary variant (no skirt), by
     # ~ qd * t ~ 0.5 mm at most: the kinematics stays valid.
-    sol = solve_ivp(lambda t, y: np.asarray(rhs(jnp.asarray(y))), (0.0, 0.05), y0,
-                    method="DOP853", rtol=1e-12, atol=1e-12 * np.abs(y0).max(), dense_output=True)
+    sol = solve_ivp(
+        lambda t, y: np.asarray(rhs(jnp.asarray(y))),
+        (0.0, 0.05),
+        y0,
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12 * np.abs(y0).max(),
+        dense_output=True,
+    )
     assert sol.success, sol.message
     e = np.array([float(energy(jnp.asarray(y))) for y in sol.sol(np.linspace(0, 0.05, 101)).T])
     e0 = float(energy(jnp.asarray(y0)))

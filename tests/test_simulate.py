@@ -33,18 +33,20 @@ def test_periodic_energy_balance(periodic):
     assert bool(periodic.ok), periodic.failure
     # Without friction the gas work goes into the load and the mechanism's energy. The
     # two sides are accumulated in the same ODE at rtol 1e-10 on a 500 J scale; what is
-    # left is the closed-loop energy error of the solver (measured 3e-9). 1e-4 is the
+    # left is the closed-loop energy error of the solver (measured 1.5e-10). 1e-4 is the
     # specification (a missing inertia or gas-force term would show at >1e-2).
     assert balance_residual(periodic.losses) < 1e-4
     # On the periodic orbit the mechanism's energy returns: the change is the periodicity
-    # residual (~1e-12 of omega) times 2 T ~ 3e4 J.
-    assert abs(float(periodic.losses["kinetic_energy_change"])) < 1e-6
+    # residual times ~2 T ~ 3e4 J; the residual is at most the shooting tolerance 1e-9,
+    # so < 1e-4 J (measured 1.1e-7 J at a residual of 3.9e-12).
+    assert abs(float(periodic.losses["kinetic_energy_change"])) < 1e-4
 
 
 def test_transient_energy_balance(transient2):
     assert bool(transient2.ok), transient2.failure
     # From rest the flywheel speeds up: the kinetic-energy change is a real term here
-    # (~18 J). Same solver-error argument and specification as the periodic balance.
+    # (~18 J). Same solver-error argument and specification as the periodic balance
+    # (measured 1.2e-9).
     assert float(transient2.losses["kinetic_energy_change"]) > 1.0
     assert balance_residual(transient2.losses) < 1e-4
 
@@ -90,9 +92,11 @@ def test_dynamometer_mean_speed(engine, periodic):
         CYCLE * op.governor_gain
     )
     # The grid mean of a smooth periodic function is spectrally accurate (engine orders
-    # < 90 fully resolved on 360 points); the load work is the ODE's accumulator at rtol
-    # 1e-10. 1e-9 relative to 188 rad/s is ~2e-7 rad/s, 10x the solver noise.
-    np.testing.assert_allclose(mean, float(expected), rtol=1e-9)
+    # < 90 fully resolved on 360 points); the load work is the ODE's accumulator, good to
+    # ~1e-8 of 500 J at rtol 1e-10, which 1 / (4 pi k) turns into ~3e-10 of the speed
+    # (measured 3.2e-10). 5e-9 leaves a 15x margin and still sees a 1e-6 J error in the
+    # closed form's ingredients.
+    np.testing.assert_allclose(mean, float(expected), rtol=5e-9)
 
 
 def _mean_speed(engine, foundation):
@@ -129,26 +133,31 @@ def test_gradient_matches_finite_differences(engine, foundation):
         d[i] = h
         v = {k: float(reference(x0 + k * d)) for k in (-2, -1, 1, 2)}
         fd = (8 * (v[1] - v[-1]) - (v[2] - v[-2])) / (12 * h)
-        # 1e-5: the specification; measured 5e-7 (offset) and 1e-7 (compression ratio),
-        # the AD gradient's own rtol-1e-10 discretisation error included.
+        # 1e-5: the specification; measured 4.5e-7 (offset) and 3.6e-8 (compression
+        # ratio), the AD gradient's own rtol-1e-10 discretisation error included.
         np.testing.assert_allclose(grad[i], fd, rtol=1e-5, err_msg=f"parameter {i}")
 
 
 @pytest.mark.slow
 def test_vmap_equals_separate_calls(engine, foundation):
+    # Batched and single solves are not bitwise equal: batched kernels round differently,
+    # and the discrete decisions downstream (Newton iterations inside each implicit stage,
+    # whose tolerance is the controller's; step accept/reject; the shooting Newton) turn
+    # that roundoff into differences of the order of the solver tolerance. At the
+    # fixtures' rtol 1e-10 they were measured at up to 1e-8 (speed) and 5.5e-9 (gas
+    # work); at rtol = atol = 1e-12 (the reference settings of the gradient test, whose
+    # compile this reuses) at most 3.4e-10. 1e-9 is the specification.
+    settings = {**foundation, "rtol": 1e-12, "atol": 1e-12}
     offsets = jnp.linspace(0.0, 12e-3, 8)
 
     def run(x):
-        r = je.simulate(je.with_params(engine, crank_offset=x), **foundation)
+        r = je.simulate(je.with_params(engine, crank_offset=x), **settings)
         return r.losses["gas_work"], r.losses["load_work"], r.channels["speed"]
 
     batched = jax.vmap(run)(offsets)
     for k, x in enumerate(offsets):
         single = run(x)
         for name, b, s in zip(("gas_work", "load_work", "speed"), batched, single, strict=True):
-            # Batched diffrax solves keep each member's own step sequence; the batched
-            # Newton loop runs until the slowest member converges, moving converged ones
-            # by < their 1e-12 residual. 1e-9 is the specification.
             np.testing.assert_allclose(b[k], s, rtol=1e-9, err_msg=f"{name} at {float(x)}")
 
 
@@ -167,7 +176,7 @@ def test_save_writes_channels_and_summary(periodic, tmp_path):
 
 def test_solver_failure(engine, foundation):
     settings = {**foundation, "max_steps": 5}  # a cycle needs ~200 steps
-    with pytest.raises(je.SimulationError, match=r"crank angle -?\d+(\.\d+)? deg"):
+    with pytest.raises(je.SimulationError, match=r"crank angle -?\d+\.\d"):
         je.simulate(engine, cycles=1, **settings)
     result = je.simulate(engine, cycles=1, throw=False, **settings)
     assert not bool(result.ok)
