@@ -148,8 +148,16 @@ def _point_coordinates(engine: Engine, mechanism: Mechanism, q):
     )
     m_piston = m.piston + m.pin
     w = jnp.stack(
-        [m.conrod, m.conrod, m.conrod_inertia, m_piston, m_piston, m.piston_inertia,
-         m.crank_mass, m.crank_mass]
+        [
+            m.conrod,
+            m.conrod,
+            m.conrod_inertia,
+            m_piston,
+            m_piston,
+            m.piston_inertia,
+            m.crank_mass,
+            m.crank_mass,
+        ]
     )
     return r, w
 

@@ -96,14 +96,25 @@ def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels,
     circumference = jnp.pi * bore
     u = piston_velocity
     thermal = tribology.thermal_viscosity(
-        u, h_ring, ring.face_width, lub.liner_temperature, lub.density, lub.specific_heat,
-        lub.conductivity, vogel_a=lub.vogel_a, vogel_b=lub.vogel_b, vogel_c=lub.vogel_c,
+        u,
+        h_ring,
+        ring.face_width,
+        lub.liner_temperature,
+        lub.density,
+        lub.specific_heat,
+        lub.conductivity,
+        vogel_a=lub.vogel_a,
+        vogel_b=lub.vogel_b,
+        vogel_c=lub.vogel_c,
         length=circumference,
     )
     lam = h_ring / ring.roughness
     face_area = ring.face_width * circumference
     w_asperity = tribology.asperity_load(
-        lam, face_area, ring.composite_modulus, engine.surfaces.eta_sigma_beta,
+        lam,
+        face_area,
+        ring.composite_modulus,
+        engine.surfaces.eta_sigma_beta,
         engine.surfaces.sigma_over_beta,
     )
     # Gas pressure behind the ring on up-strokes (lower groove flank), crankcase pressure on
@@ -117,8 +128,14 @@ def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels,
     # inside the ring law must see finite numbers so the solver can reject the step.
     u, h_ring, required = (_finite_or(x, 1.0) for x in (u, h_ring, required))
     h_rate = tribology.ring_squeeze_velocity(
-        thermal.viscosity, u, h_ring, required, ring.crown_radius, circumference,
-        max_separation_speed=_RING_SEPARATION_SPEED, separation_damping=_RING_SEPARATION_DAMPING,
+        thermal.viscosity,
+        u,
+        h_ring,
+        required,
+        ring.crown_radius,
+        circumference,
+        max_separation_speed=_RING_SEPARATION_SPEED,
+        separation_damping=_RING_SEPARATION_DAMPING,
     )
     res = tribology.ring_conjunction(
         thermal.viscosity, u, h_ring, h_rate, ring, engine.surfaces, circumference
@@ -127,14 +144,20 @@ def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels,
     def ring_point(q):
         return dynamics.piston_point(engine, dynamics.unpack(mech, q), ring.height_above_pin)
 
-    force = dynamics.point_force(ring_point, q, jnp.stack([jnp.zeros_like(res.friction),
-                                                           res.friction]))
+    force = dynamics.point_force(
+        ring_point, q, jnp.stack([jnp.zeros_like(res.friction), res.friction])
+    )
     powers["ring"] = jnp.dot(force, qd)
     channels.update(
-        ring_film=h_ring, ring_load_hydro=res.hydro_load, ring_load_asperity=res.asperity_load,
-        ring_friction=res.friction, ring_friction_coefficient=res.friction_coefficient,
-        ring_heat_convection=thermal.heat_convection, ring_heat_conduction=thermal.heat_conduction,
-        ring_power_loss=res.power_loss, ring_temperature=thermal.effective_temperature,
+        ring_film=h_ring,
+        ring_load_hydro=res.hydro_load,
+        ring_load_asperity=res.asperity_load,
+        ring_friction=res.friction,
+        ring_friction_coefficient=res.friction_coefficient,
+        ring_heat_convection=thermal.heat_convection,
+        ring_heat_conduction=thermal.heat_conduction,
+        ring_power_loss=res.power_loss,
+        ring_temperature=thermal.effective_temperature,
         ring_squeeze_velocity=h_rate,
     )
     return force, h_rate
@@ -149,20 +172,28 @@ def _skirt(engine: Engine, mech, q, qd, c, cd, piston_velocity, channels, powers
     sides = jnp.array([1.0, -1.0])
     res = jax.vmap(
         lambda side: tribology.skirt_side(
-            side, eta, piston_velocity, c["lateral"], c["tilt"], cd["lateral"], cd["tilt"],
-            skirt, engine.surfaces,
+            side,
+            eta,
+            piston_velocity,
+            c["lateral"],
+            c["tilt"],
+            cd["lateral"],
+            cd["tilt"],
+            skirt,
+            engine.surfaces,
         )
     )(sides)
-    normal = dynamics.coordinate_torque(mech, "lateral", jnp.sum(res.force_x)) + \
-        dynamics.coordinate_torque(mech, "tilt", jnp.sum(res.moment))
+    normal = dynamics.coordinate_torque(
+        mech, "lateral", jnp.sum(res.force_x)
+    ) + dynamics.coordinate_torque(mech, "tilt", jnp.sum(res.moment))
     total = normal
     z_mid = skirt.top_above_pin - 0.5 * skirt.length
     radius = 0.5 * engine.geometry.bore
     for k, name in enumerate(("thrust", "antithrust")):
         if mech.conjunctions:
+
             def surface_point(q, side=sides[k]):
-                return dynamics.piston_point(engine, dynamics.unpack(mech, q), z_mid,
-                                             side * radius)
+                return dynamics.piston_point(engine, dynamics.unpack(mech, q), z_mid, side * radius)
 
             friction = res.friction[k]
             force = dynamics.point_force(
@@ -170,16 +201,18 @@ def _skirt(engine: Engine, mech, q, qd, c, cd, piston_velocity, channels, powers
             )
             powers[f"skirt_{name}"] = jnp.dot(force, qd)
             total = total + force
-        channels.update({
-            f"skirt_{name}_film": res.min_film[k],
-            f"skirt_{name}_squeeze_velocity": res.squeeze_velocity[k],
-            f"skirt_{name}_squeeze_roll": res.squeeze_roll[k],
-            f"skirt_{name}_friction": res.friction[k],
-            f"skirt_{name}_friction_coefficient": res.friction_coefficient[k],
-            f"skirt_{name}_power_loss": res.power_loss[k],
-            f"skirt_{name}_load": res.hydro_load[k] + res.asperity_load[k],
-            f"skirt_{name}_asperity_load": res.asperity_load[k],
-        })
+        channels.update(
+            {
+                f"skirt_{name}_film": res.min_film[k],
+                f"skirt_{name}_squeeze_velocity": res.squeeze_velocity[k],
+                f"skirt_{name}_squeeze_roll": res.squeeze_roll[k],
+                f"skirt_{name}_friction": res.friction[k],
+                f"skirt_{name}_friction_coefficient": res.friction_coefficient[k],
+                f"skirt_{name}_power_loss": res.power_loss[k],
+                f"skirt_{name}_load": res.hydro_load[k] + res.asperity_load[k],
+                f"skirt_{name}_asperity_load": res.asperity_load[k],
+            }
+        )
     return total, jnp.dot(normal, qd)
 
 
@@ -199,12 +232,25 @@ def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
     def one(z):
         e, v = jax.jvp(lambda q: centre(q, z), (q,), (qd,))
         res = tribology.journal_bearing(
-            eta, omega, b.radius, b.length, b.clearance, e[0], e[1], v[0], v[1], b.roughness,
-            b.composite_modulus, surf.eta_sigma_beta, surf.sigma_over_beta,
-            eyring_stress=surf.eyring_stress, boundary_coefficient=surf.boundary_coefficient,
+            eta,
+            omega,
+            b.radius,
+            b.length,
+            b.clearance,
+            e[0],
+            e[1],
+            v[0],
+            v[1],
+            b.roughness,
+            b.composite_modulus,
+            surf.eta_sigma_beta,
+            surf.sigma_over_beta,
+            eyring_stress=surf.eyring_stress,
+            boundary_coefficient=surf.boundary_coefficient,
         )
-        normal = dynamics.point_force(lambda q: centre(q, z), q,
-                                      jnp.stack([res.force_x, res.force_y]))
+        normal = dynamics.point_force(
+            lambda q: centre(q, z), q, jnp.stack([res.force_x, res.force_y])
+        )
         return e, res, normal
 
     e, res, normal = jax.vmap(one)(b.positions)
@@ -216,16 +262,19 @@ def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
             friction = dynamics.coordinate_torque(mech, "phi", res.friction_torque[i])
             powers[name] = jnp.dot(friction, qd)
             total = total + friction
-        channels.update({
-            f"{name}_x": e[i, 0], f"{name}_y": e[i, 1],
-            f"{name}_eccentricity": res.eccentricity_ratio[i],
-            f"{name}_radial_velocity": res.radial_velocity[i],
-            f"{name}_friction_coefficient": res.friction_coefficient[i],
-            f"{name}_friction_torque": res.friction_torque[i],
-            f"{name}_power_loss": res.power_loss[i],
-            f"{name}_min_film": res.min_film[i],
-            f"{name}_load": jnp.hypot(res.force_x[i], res.force_y[i]),
-        })
+        channels.update(
+            {
+                f"{name}_x": e[i, 0],
+                f"{name}_y": e[i, 1],
+                f"{name}_eccentricity": res.eccentricity_ratio[i],
+                f"{name}_radial_velocity": res.radial_velocity[i],
+                f"{name}_friction_coefficient": res.friction_coefficient[i],
+                f"{name}_friction_torque": res.friction_torque[i],
+                f"{name}_power_loss": res.power_loss[i],
+                f"{name}_min_film": res.min_film[i],
+                f"{name}_load": jnp.hypot(res.force_x[i], res.force_y[i]),
+            }
+        )
     return total, jnp.dot(normal, qd)
 
 
@@ -269,8 +318,7 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
     rates = []
     normal_power = jnp.zeros(())
     if mech.conjunctions:
-        force, h_rate = _ring(engine, mech, q, qd, extras[0], p, pin_velocity[1], channels,
-                              powers)
+        force, h_rate = _ring(engine, mech, q, qd, extras[0], p, pin_velocity[1], channels, powers)
         q_total = q_total + force
         rates.append(h_rate)
     if mech.secondary_motion:

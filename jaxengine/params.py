@@ -285,7 +285,9 @@ def _check_name(name: str) -> tuple[str, str]:
 
         close = difflib.get_close_matches(name, DESIGN_PARAMS, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise KeyError(f"unknown design parameter {name!r}{hint}; known: {', '.join(DESIGN_PARAMS)}")
+        raise KeyError(
+            f"unknown design parameter {name!r}{hint}; known: {', '.join(DESIGN_PARAMS)}"
+        )
     return _PARAM_PATHS[name]
 
 

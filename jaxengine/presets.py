@@ -40,8 +40,12 @@ _BRONZE = (110e9, 0.34)
 
 
 def _balanced_crank_unbalance(
-    conrod_mass: float, conrod_cg_from_big_end: float, conrod_length: float,
-    reciprocating_mass: float, crank_radius: float, reciprocating_fraction: float = 0.5,
+    conrod_mass: float,
+    conrod_cg_from_big_end: float,
+    conrod_length: float,
+    reciprocating_mass: float,
+    crank_radius: float,
+    reciprocating_fraction: float = 0.5,
 ) -> float:
     """Crank unbalance [kg m] that balances the rotating conrod mass plus a fraction of
     the reciprocating mass (the usual single-cylinder practice; negative: counterweight)."""
@@ -149,8 +153,15 @@ def ricardo_e6(calibrate: bool = True) -> Engine:
         governor_gain=8.0,  # N m s/rad (A) dynamometer loop time constant I/k = 0.1 s
     )
     engine = Engine(
-        geometry=geometry, masses=masses, bearings=bearings, skirt=skirt, ring=ring,
-        surfaces=surfaces, lubricant=lubricant, combustion=combustion, operating=operating,
+        geometry=geometry,
+        masses=masses,
+        bearings=bearings,
+        skirt=skirt,
+        ring=ring,
+        surfaces=surfaces,
+        lubricant=lubricant,
+        combustion=combustion,
+        operating=operating,
     )
     if calibrate:
         from .gas import calibrate_heat_release

@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import dynamics, model as model_lib
+from . import dynamics
+from . import model as model_lib
 
 
 class SimulationError(RuntimeError):
@@ -150,9 +151,13 @@ def make_result(assembled, grid_states, codes, residual, numerics) -> Result:
     channels, losses, ok, stats = assembled
     ok = ok & jnp.all(jnp.stack([c == diffrax.RESULTS.successful for c in codes]))
     failure = _failure_message(
-        grid_states, np.asarray(channels["crank_angle"]) if not isinstance(
-            channels["crank_angle"], jax.core.Tracer) else None,
-        codes, residual, numerics.newton_tol,
+        grid_states,
+        np.asarray(channels["crank_angle"])
+        if not isinstance(channels["crank_angle"], jax.core.Tracer)
+        else None,
+        codes,
+        residual,
+        numerics.newton_tol,
     )
     return Result(channels=channels, losses=losses, ok=ok, stats=stats, failure=failure)
 

@@ -16,7 +16,8 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from . import dynamics, model as model_lib
+from . import dynamics
+from . import model as model_lib
 from .dynamics import Mechanism
 from .kinematics import tdc_angle
 from .params import Engine
@@ -229,8 +230,14 @@ def _transient_cycle(engine, mechanism, drive, numerics, y0):
     model = model_lib.make_model(engine, mechanism, drive)
     layout = make_layout(engine, model)
     sol = integrate_cycle(
-        engine, model, layout, numerics, y0, cycle_start(engine),
-        save_grid=True, adjoint=diffrax.RecursiveCheckpointAdjoint(),
+        engine,
+        model,
+        layout,
+        numerics,
+        y0,
+        cycle_start(engine),
+        save_grid=True,
+        adjoint=diffrax.RecursiveCheckpointAdjoint(),
     )
     return sol.ys, sol.result, sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
 
@@ -238,8 +245,9 @@ def _transient_cycle(engine, mechanism, drive, numerics, y0):
 @eqx.filter_jit
 def _assemble(engine, mechanism, drive, numerics, y0, ys, n_acc, n_rej, residual):
     model = model_lib.make_model(engine, mechanism, drive)
-    return assemble(engine, model, make_layout(engine, model), y0, ys, n_acc, n_rej, residual,
-                    numerics)
+    return assemble(
+        engine, model, make_layout(engine, model), y0, ys, n_acc, n_rej, residual, numerics
+    )
 
 
 @eqx.filter_jit
@@ -252,8 +260,14 @@ def _periodic_cycle(engine, mechanism, drive, numerics):
     z, residual = periodic_state(engine, mechanism, drive, numerics)
     y0 = layout.with_periodic_part(initial_state(engine, layout), z)
     sol = integrate_cycle(
-        engine, model, layout, numerics, y0, cycle_start(engine),
-        save_grid=True, adjoint=diffrax.RecursiveCheckpointAdjoint(),
+        engine,
+        model,
+        layout,
+        numerics,
+        y0,
+        cycle_start(engine),
+        save_grid=True,
+        adjoint=diffrax.RecursiveCheckpointAdjoint(),
     )
     n_acc, n_rej = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
     out = assemble(engine, model, layout, y0, sol.ys, n_acc, n_rej, residual, numerics)

@@ -186,3 +186,17 @@ def test_solver_failure(engine, foundation):
 def test_zero_cycles_is_rejected(engine, foundation):
     with pytest.raises(ValueError, match="cycles"):
         je.simulate(engine, cycles=0, **foundation)
+
+
+def test_prescribed_speed_drive(engine, foundation):
+    """Prescribed speed: omega stays at the set speed exactly and the drive absorbs the gas
+    work (no kinetic energy change over the cycle), with a torque that fluctuates."""
+    result = je.simulate(engine, cycles=1, drive="prescribed_speed", **foundation)
+    speed = result.channels["speed"]
+    # omega is a state with zero derivative: exact up to round-off
+    np.testing.assert_allclose(speed, engine.operating.speed, rtol=1e-13)
+    losses = result.losses
+    balance = losses["gas_work"] - losses["load_work"] - losses["kinetic_energy_change"]
+    # energy integrals at rtol 1e-10 on the scaled state (energy scale 4 pi x 40 N m)
+    assert abs(float(balance)) < 1e-6 * float(losses["gas_work"])
+    assert abs(float(losses["kinetic_energy_change"])) < 1e-9

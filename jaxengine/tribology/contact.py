@@ -95,8 +95,12 @@ def _f_table(n: float, lam):
     h = _TABLE_STEP
     g0, g1, s0, s1 = g_tab[i], g_tab[i + 1], s_tab[i] * h, s_tab[i + 1] * h
     u2, u3 = u * u, u * u * u
-    g = (2 * u3 - 3 * u2 + 1) * g0 + (u3 - 2 * u2 + u) * s0 + (-2 * u3 + 3 * u2) * g1 \
+    g = (
+        (2 * u3 - 3 * u2 + 1) * g0
+        + (u3 - 2 * u2 + u) * s0
+        + (-2 * u3 + 3 * u2) * g1
         + (u3 - u2) * s1
+    )
     below = jnp.minimum(lam - _TABLE_LO, 0.0)  # linear extrapolation of g below the table
     g = g + below * s_tab[0]
     return jnp.exp(g - 0.5 * lam**2)
@@ -133,8 +137,9 @@ def greenwood_tripp_F(n, lam):
         # ((1 + lam^2) Q ~ lam phi) and the table takes over (double where: both finite).
         q, phi = _gaussian_tail(lam)
         far = lam > 6.0
-        return jnp.where(far, _f_table(2.0, jnp.where(far, lam, 7.0)),
-                         (1.0 + lam**2) * q - lam * phi)
+        return jnp.where(
+            far, _f_table(2.0, jnp.where(far, lam, 7.0)), (1.0 + lam**2) * q - lam * phi
+        )
     if isinstance(n, int | float) and float(n) in _TABLES:
         return _f_table(float(n), lam)
     return _f_quadrature(n, lam)
