@@ -43,11 +43,16 @@ class Mechanism(eqx.Module):
             holds the crank axis fixed.
         conjunctions: the lubricated conjunctions (ring film, skirt and bearing friction)
             act on the dynamics; False leaves a frictionless mechanism.
+        skirt_friction_moment: apply the skirt friction at the skirt surface (a tilting
+            moment R * F about the pin) instead of on the piston axis. Off by default: on
+            the straight-skirt preset it drives the piston into top-edge contact within a
+            cycle and the solve stalls there (measured; see docs/validation.md).
     """
 
     secondary_motion: bool = eqx.field(static=True, default=False)
     journal_motion: bool = eqx.field(static=True, default=False)
     conjunctions: bool = eqx.field(static=True, default=False)
+    skirt_friction_moment: bool = eqx.field(static=True, default=False)
 
     @property
     def coordinates(self) -> tuple[str, ...]:

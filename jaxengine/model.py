@@ -191,9 +191,10 @@ def _skirt(engine: Engine, mech, q, qd, c, cd, piston_velocity, channels, powers
     radius = 0.5 * engine.geometry.bore
     for k, name in enumerate(("thrust", "antithrust")):
         if mech.conjunctions:
+            arm = radius if mech.skirt_friction_moment else 0.0
 
-            def surface_point(q, side=sides[k]):
-                return dynamics.piston_point(engine, dynamics.unpack(mech, q), z_mid, side * radius)
+            def surface_point(q, side=sides[k], arm=arm):
+                return dynamics.piston_point(engine, dynamics.unpack(mech, q), z_mid, side * arm)
 
             friction = res.friction[k]
             force = dynamics.point_force(

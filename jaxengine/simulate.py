@@ -282,6 +282,7 @@ def simulate(
     secondary_motion: bool = False,
     journal_motion: bool = False,
     conjunctions: bool = False,
+    skirt_friction_moment: bool = False,
     rtol: float = 1e-7,
     atol: float = 1e-7,
     max_steps: int = 20_000,
@@ -304,6 +305,8 @@ def simulate(
             the crank journals' motion in the main bearings.
         conjunctions: the ring film and the friction of ring, skirt and main bearings;
             False gives the frictionless mechanism (energy balance of gas and load only).
+        skirt_friction_moment: apply skirt friction at the skirt surface (its tilting
+            moment about the pin) rather than on the piston axis (see `Mechanism`).
         rtol, atol: tolerances on the scaled state (order-one variables).
         max_steps: solver step limit per cycle.
         n_save: output grid points per cycle (uniform in crank angle).
@@ -320,7 +323,10 @@ def simulate(
 
     validate(engine)
     mechanism = Mechanism(
-        secondary_motion=secondary_motion, journal_motion=journal_motion, conjunctions=conjunctions
+        secondary_motion=secondary_motion,
+        journal_motion=journal_motion,
+        conjunctions=conjunctions,
+        skirt_friction_moment=skirt_friction_moment,
     )
     numerics = Numerics(
         rtol=rtol,
