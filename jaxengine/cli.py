@@ -85,7 +85,21 @@ def _add_simulate(sub) -> None:
         help="run a transient of N cycles from rest and keep the last "
         "(default: the periodic steady state)",
     )
+    p.add_argument(
+        "--model",
+        choices=sorted(MODELS),
+        default="foundation",
+        help="foundation: rigid frictionless crank train (default); coupled: piston "
+        "secondary motion, ring film, crank in its main bearings, friction",
+    )
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out/)")
+
+
+# Model flags of `jaxengine.simulate` selected by --model.
+MODELS = {
+    "foundation": dict(secondary_motion=False, journal_motion=False, conjunctions=False),
+    "coupled": dict(secondary_motion=True, journal_motion=True, conjunctions=True),
+}
 
 
 # ---------------------------------------------------------------- simulate: engine
@@ -257,7 +271,7 @@ def _run_simulate(args, options: dict) -> int:
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
     try:
-        result = _simulate(engine, args.cycles, options)
+        result = _simulate(engine, args.cycles, {**MODELS[args.model], **options})
     except (SimulationError, ConfigError, eqx.EquinoxRuntimeError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UsageError(f"simulation failed: {first}") from None
