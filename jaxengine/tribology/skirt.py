@@ -38,6 +38,11 @@ from .contact import greenwood_tripp_F
 _FILM_FLOOR = 0.05  # film floor as a fraction of sigma: the asperities carry a closed film
 
 
+# An unloaded side still shears its film (Couette friction of a few N): below ~10 N of load
+# the friction coefficient has no meaning, so the load is floored smoothly there [N].
+_COEFFICIENT_LOAD_FLOOR = 10.0
+
+
 class SkirtResult(NamedTuple):
     """Loads and diagnostics of one side of the skirt (all broadcast over the inputs)."""
 
@@ -47,7 +52,7 @@ class SkirtResult(NamedTuple):
     asperity_load: jax.Array  # N, >= 0, Greenwood-Tripp load magnitude
     friction: jax.Array  # N, axial friction force on the piston along +y
     min_film: jax.Array  # m, minimum geometric film (negative if interpenetrating)
-    friction_coefficient: jax.Array  # -, |friction| / (hydro + asperity load)
+    friction_coefficient: jax.Array  # -, |friction| / load, the load floored smoothly at 10 N
     squeeze_velocity: jax.Array  # m/s, d h_min / dt, negative when closing
     squeeze_roll: jax.Array  # -, squeeze_velocity / |U|, regularised at U = 0
     power_loss: jax.Array  # W, friction power -friction * piston velocity
@@ -257,7 +262,7 @@ def skirt_side(
         asperity_load=asperity,
         friction=friction,
         min_film=min_film,
-        friction_coefficient=jnp.abs(friction) / (load + 1e-9),
+        friction_coefficient=jnp.abs(friction) / jnp.sqrt(load**2 + _COEFFICIENT_LOAD_FLOOR**2),
         squeeze_velocity=squeeze,
         squeeze_roll=squeeze / jnp.sqrt(u**2 + speed_scale**2),
         power_loss=friction * u,
