@@ -1,0 +1,100 @@
+"""The seed's qualitative results on the coupled model, as numbers.
+
+    .venv/bin/python experiments/coupled_checks.py            # periodic orbit (minutes)
+    .venv/bin/python experiments/coupled_checks.py --quick    # 2-cycle transient
+
+Prints where the ring film is thinnest and its friction largest, the mixed-lubrication
+band, the bearing radial-velocity peaks, the skirt thrust-side friction coefficient after
+firing TDC, the thrust-side film at the start of suction, the nodding spectrum in engine
+orders, the piston's secondary motion, and the energy balance.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+import jaxengine as je
+
+COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
+
+
+def report(engine, result) -> None:
+    c = {k: np.asarray(v) for k, v in result.channels.items()}
+    theta = c["crank_angle"]
+    L = {k: float(v) for k, v in result.losses.items()}
+    balance = (
+        L["gas_work"]
+        - L["load_work"]
+        - L["total"]
+        - L["film_normal_work"]
+        - L["kinetic_energy_change"]
+        - L["potential_energy_change"]
+    )
+    print(f"energy balance residual {balance:.2e} J of gas work {L['gas_work']:.4f} J")
+    print("losses [J/cycle]:", {k: round(v, 4) for k, v in L.items()})
+    i = np.argmin(c["ring_film"])
+    j = np.argmax(np.abs(c["ring_friction"]))
+    print(
+        f"ring film min {c['ring_film'][i] * 1e6:.3f} um at {theta[i]:.0f} deg; "
+        f"|ring friction| max {abs(c['ring_friction'][j]):.1f} N at {theta[j]:.0f} deg"
+    )
+    mixed = theta[c["ring_film"] / float(engine.ring.roughness) < 3.0]
+    print("ring lambda < 3 at deg:", mixed)
+    for b in (1, 2, 3):
+        v = np.abs(c[f"bearing{b}_radial_velocity"])
+        print(
+            f"bearing{b}: |radial velocity| max {v.max() * 1e3:.2f} mm/s at "
+            f"{theta[np.argmax(v)]:.0f} deg; max eccentricity "
+            f"{c[f'bearing{b}_eccentricity'].max():.3f}"
+        )
+    near = (theta > -30) & (theta < 60)
+    k = np.argmin(c["skirt_thrust_friction_coefficient"][near])
+    print(
+        f"skirt thrust friction coefficient min in -30..60 deg: "
+        f"{c['skirt_thrust_friction_coefficient'][near][k]:.4f} at {theta[near][k]:.0f} deg"
+    )
+    intake = (theta >= -360) & (theta <= -300)
+    film = c["skirt_thrust_film"][intake] * 1e6
+    print(
+        f"thrust film -360 -> -300 deg: {film[0]:.1f} -> {film[-1]:.1f} um "
+        f"(range over cycle {c['skirt_thrust_film'].min() * 1e6:.1f}.."
+        f"{c['skirt_thrust_film'].max() * 1e6:.1f} um)"
+    )
+    orders, amplitude = (
+        np.asarray(a) for a in je.engine_order_spectrum(c["flywheel_nodding_velocity"])
+    )
+    print(
+        "nodding RMS %.2f mm/s; orders:"
+        % (np.sqrt(np.mean(c["flywheel_nodding_velocity"] ** 2)) * 1e3),
+        {
+            float(o): round(float(a) * 1e3, 3)
+            for o, a in zip(orders[1:9], amplitude[1:9], strict=True)
+        },
+    )
+    print(
+        f"piston lateral {c['piston_lateral'].min() * 1e6:.1f}..{c['piston_lateral'].max() * 1e6:.1f}"
+        f" um, tilt {c['piston_tilt'].min() * 1e3:.4f}..{c['piston_tilt'].max() * 1e3:.4f} mrad"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="2-cycle transient")
+    parser.add_argument("--rtol", type=float, default=1e-6)
+    args = parser.parse_args()
+    engine = je.presets.ricardo_e6()
+    result = je.simulate(
+        engine,
+        cycles=2 if args.quick else None,
+        warmup_cycles=2,
+        rtol=args.rtol,
+        atol=args.rtol,
+        **COUPLED,
+    )
+    report(engine, result)
+
+
+if __name__ == "__main__":
+    main()

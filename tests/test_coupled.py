@@ -1,0 +1,74 @@
+"""The coupled tribo-dynamic model (piston secondary motion, ring film, crank in its main
+bearings, friction): a short transient, checked against conservation and the seed's
+qualitative results that already hold after two cycles from rest."""
+
+import numpy as np
+import pytest
+
+import jaxengine as je
+
+COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True, rtol=1e-6, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def coupled():
+    engine = je.presets.ricardo_e6()
+    return engine, je.simulate(engine, cycles=2, **COUPLED)
+
+
+@pytest.mark.slow
+def test_energy_balance_with_friction(coupled):
+    """gas - load - friction - squeeze-film work - dT - dV closes per cycle (issue: 0.2 %)."""
+    _, result = coupled
+    L = {k: float(v) for k, v in result.losses.items()}
+    residual = (
+        L["gas_work"]
+        - L["load_work"]
+        - L["total"]
+        - L["film_normal_work"]
+        - L["kinetic_energy_change"]
+        - L["potential_energy_change"]
+    )
+    # the accumulators integrate the same powers the dynamics feel, at rtol 1e-6 on the
+    # scaled state: far inside the 0.2 % the issue asks for
+    assert abs(residual) < 2e-3 * L["gas_work"], L
+    for name in ("ring", "skirt_thrust", "skirt_antithrust", "bearing1", "bearing2", "bearing3"):
+        assert L[name] > 0.0, name  # every conjunction dissipates
+
+
+@pytest.mark.slow
+def test_channels_finite_and_films_open(coupled):
+    _, result = coupled
+    for name, values in result.channels.items():
+        assert np.all(np.isfinite(np.asarray(values))), name
+    c = result.channels
+    assert np.all(np.asarray(c["ring_film"]) > 0.0)
+    assert np.all(np.asarray(c["bearing1_eccentricity"]) < 1.0)
+
+
+@pytest.mark.slow
+def test_ring_film_smallest_and_friction_largest_at_firing_tdc(coupled):
+    """Seed Fig 16: the ring film collapses and its friction peaks at firing TDC."""
+    _, result = coupled
+    theta = np.asarray(result.channels["crank_angle"])
+    film = np.asarray(result.channels["ring_film"])
+    friction = np.abs(np.asarray(result.channels["ring_friction"]))
+    # within a few degrees of firing TDC (output grid 1 deg)
+    assert abs(theta[np.argmin(film)]) <= 5.0
+    assert abs(theta[np.argmax(friction)]) <= 5.0
+
+
+@pytest.mark.slow
+def test_thrust_film_opens_at_start_of_suction(coupled):
+    """Seed Fig 13a: the thrust-side skirt film opens widely at the start of the intake
+    stroke (seed: to 60-80 um) and the thrust-side friction coefficient is lowest just
+    after firing TDC."""
+    _, result = coupled
+    c = {k: np.asarray(v) for k, v in result.channels.items()}
+    theta = c["crank_angle"]
+    early_intake = (theta >= -360) & (theta <= -300)
+    film = c["skirt_thrust_film"][early_intake]
+    assert film[-1] > 1.5 * film[0]  # opening through the early intake stroke
+    around_tdc = (theta > -30) & (theta < 60)
+    coefficient = c["skirt_thrust_friction_coefficient"][around_tdc]
+    assert 0.0 < theta[around_tdc][np.argmin(coefficient)] < 30.0
