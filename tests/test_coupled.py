@@ -69,6 +69,8 @@ def test_thrust_film_opens_at_start_of_suction(coupled):
     early_intake = (theta >= -360) & (theta <= -300)
     film = c["skirt_thrust_film"][early_intake]
     assert film[-1] > 1.5 * film[0]  # opening through the early intake stroke
-    around_tdc = (theta > -30) & (theta < 60)
-    coefficient = c["skirt_thrust_friction_coefficient"][around_tdc]
-    assert 0.0 < theta[around_tdc][np.argmin(coefficient)] < 30.0
+    # At the dead centre itself U = 0 and every coefficient is trivially 0; the seed's claim
+    # is about the power stroke just after it: over 2..90 deg ATDC the minimum comes early.
+    power = (theta >= 2.0) & (theta < 90.0)
+    coefficient = c["skirt_thrust_friction_coefficient"][power]
+    assert theta[power][np.argmin(coefficient)] < 30.0
