@@ -108,34 +108,18 @@ def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels,
         vogel_c=lub.vogel_c,
         length=circumference,
     )
-    lam = h_ring / ring.roughness
-    face_area = ring.face_width * circumference
-    w_asperity = tribology.asperity_load(
-        lam,
-        face_area,
-        ring.composite_modulus,
-        engine.surfaces.eta_sigma_beta,
-        engine.surfaces.sigma_over_beta,
-    )
-    # Gas pressure behind the ring on up-strokes (lower groove flank), crankcase pressure on
-    # down-strokes (upper flank); a smooth switch over |U| ~ 0.05 m/s.
-    p_cc = engine.combustion.crankcase_pressure
-    upstroke = 0.5 * (1.0 + jnp.tanh(u / _FLANK_SWITCH_SPEED))
-    p_behind = p_cc + (p_gas - p_cc) * upstroke
-    applied = (ring.elastic_pressure + p_behind - p_cc) * face_area
-    required = applied - w_asperity
     # A failing implicit stage can hand the vector field non-finite states; the root finds
     # inside the ring law must see finite numbers so the solver can reject the step.
-    u, h_ring, required = (_finite_or(x, 1.0) for x in (u, h_ring, required))
-    h_rate = tribology.ring_squeeze_velocity(
+    u, h_ring, p_gas = (_finite_or(x, 1.0) for x in (u, h_ring, p_gas))
+    h_rate, _, _ = tribology.ring_radial_balance(
         thermal.viscosity,
         u,
         h_ring,
-        required,
-        ring.crown_radius,
-        circumference,
-        max_separation_speed=_RING_SEPARATION_SPEED,
-        separation_damping=_RING_SEPARATION_DAMPING,
+        p_gas,
+        ring,
+        engine.surfaces,
+        bore,
+        engine.combustion.crankcase_pressure,
     )
     res = tribology.ring_conjunction(
         thermal.viscosity, u, h_ring, h_rate, ring, engine.surfaces, circumference
@@ -277,15 +261,6 @@ def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
             }
         )
     return total, jnp.dot(normal, qd)
-
-
-_FLANK_SWITCH_SPEED = 0.05  # m/s: width of the smooth ring-flank switch at the reversals
-# When the asperities alone carry more than the ring pushes, no film solution exists and
-# the ring lifts off at about this speed [m/s] plus |excess load| / damping [N s/m]: a few
-# mm/s, the order of the ring's real radial speeds (1 um in ~1 ms), keeps the film state's
-# dynamics smooth (the law's default, 1 m/s, makes the ODE needlessly stiff).
-_RING_SEPARATION_SPEED = 5e-3
-_RING_SEPARATION_DAMPING = 1e5
 
 
 def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:

@@ -207,3 +207,32 @@ def test_vmap_equals_loop():
     # Newton stops per element at the same tolerance; values agree to ~1e-13
     np.testing.assert_allclose(batched[::25], loop, rtol=1e-11)
     np.testing.assert_allclose(rg.ring_hydro_load(ETA, u, hd, h, RAD, CIRC), batched, rtol=1e-11)
+
+
+def test_back_pressure_follows_the_groove_flank():
+    """Gas pressure behind the ring on up-strokes, crankcase on down-strokes, the mean at
+    the reversal (seed Fig 14)."""
+    from jaxengine.tribology import ring_back_pressure
+
+    p_gas, p_cc = 40e5, 1e5
+    np.testing.assert_allclose(ring_back_pressure(p_gas, p_cc, 5.0), p_gas, rtol=1e-12)
+    np.testing.assert_allclose(ring_back_pressure(p_gas, p_cc, -5.0), p_cc, rtol=1e-12)
+    np.testing.assert_allclose(ring_back_pressure(p_gas, p_cc, 0.0), 0.5 * (p_gas + p_cc))
+
+
+def test_radial_balance_carries_tension_and_gas_load():
+    """On an up-stroke with a thick film (no asperity load), the squeeze velocity from the
+    balance makes the hydrodynamic load equal (p_e + p_gas - p_cc) B pi D."""
+    import jaxengine as je
+    from jaxengine.tribology import ring_hydro_load, ring_radial_balance
+
+    engine = je.presets.ricardo_e6()
+    ring, bore = engine.ring, engine.geometry.bore
+    p_gas, p_cc, eta, u, h = 20e5, 1.013e5, 8e-3, 6.0, 4e-6
+    rate, applied, w_asp = ring_radial_balance(eta, u, h, p_gas, ring, engine.surfaces, bore, p_cc)
+    expected = (float(ring.elastic_pressure) + p_gas - p_cc) * float(ring.face_width) * np.pi * bore
+    np.testing.assert_allclose(applied, expected, rtol=1e-12)
+    assert float(w_asp) < 1e-6 * float(applied)  # lambda = 10: asperities carry nothing
+    load = ring_hydro_load(eta, u, rate, h, ring.crown_radius, np.pi * bore)
+    # the root find converges to 1e-12; the regularising tension term is ~0 when closing
+    np.testing.assert_allclose(load, applied, rtol=1e-8)

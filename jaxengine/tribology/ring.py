@@ -353,3 +353,69 @@ def ring_conjunction(
         wetted_width=width,
         min_film=h,
     )
+
+
+def ring_back_pressure(gas_pressure, crankcase_pressure, sliding_speed, switch_speed=0.05):
+    """Pressure behind the ring [Pa]: the groove flank it sits on (MODEL.md 1, seed Fig 14).
+
+    On up-strokes (U > 0) the ring rests on the lower flank and the cylinder gas reaches its
+    back; on down-strokes it rests on the upper flank and sees the crankcase. The change at
+    the reversals is smooth, p = p_cc + (p_gas - p_cc) (1 + tanh(U / switch_speed)) / 2.
+
+    Args:
+        gas_pressure: cylinder pressure, Pa. crankcase_pressure: Pa.
+        sliding_speed: piston (ring) axial velocity, m/s, + toward the head.
+        switch_speed: width of the smooth switch, m/s.
+    """
+    upstroke = 0.5 * (1.0 + jnp.tanh(sliding_speed / switch_speed))
+    return crankcase_pressure + (gas_pressure - crankcase_pressure) * upstroke
+
+
+def ring_radial_balance(
+    viscosity,
+    sliding_speed,
+    min_film,
+    gas_pressure,
+    ring: params.Ring,
+    surfaces: params.Surfaces,
+    bore,
+    crankcase_pressure,
+    *,
+    switch_speed=0.05,
+    max_separation_speed=5e-3,
+    separation_damping=1e5,
+):
+    """Squeeze velocity dh_m/dt [m/s] from the ring's radial force balance (seed 2.2.3).
+
+    W_hydro(dh_m/dt) + W_asperity(h_m) = (p_e + p_behind - p_cc) B pi D: the elastic
+    (tension) pressure p_e and the back pressure of `ring_back_pressure` on the face B pi D,
+    less the crankcase pressure that also acts on the face side; solved for dh_m/dt by
+    `ring_squeeze_velocity`. Where the asperities alone carry more than the ring pushes, the
+    ring lifts off at ~`max_separation_speed` + excess / `separation_damping` (a few mm/s,
+    the order of a ring's real radial speeds; larger values make the film state stiff).
+
+    Returns:
+        (dh_m/dt [m/s], applied load [N], asperity load [N]).
+    """
+    circumference = jnp.pi * bore
+    face_area = ring.face_width * circumference
+    p_behind = ring_back_pressure(gas_pressure, crankcase_pressure, sliding_speed, switch_speed)
+    applied = (ring.elastic_pressure + p_behind - crankcase_pressure) * face_area
+    w_asperity = asperity_load(
+        min_film / ring.roughness,
+        face_area,
+        ring.composite_modulus,
+        surfaces.eta_sigma_beta,
+        surfaces.sigma_over_beta,
+    )
+    rate = ring_squeeze_velocity(
+        viscosity,
+        sliding_speed,
+        min_film,
+        applied - w_asperity,
+        ring.crown_radius,
+        circumference,
+        max_separation_speed=max_separation_speed,
+        separation_damping=separation_damping,
+    )
+    return rate, applied, w_asperity
