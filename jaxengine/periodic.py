@@ -21,18 +21,12 @@ import diffrax
 import jax
 import jax.numpy as jnp
 
-from . import model as model_lib
-from .simulate import cycle_start, initial_state, integrate_cycle, make_layout, reset_energies
-
-
-def _setup(engine, mechanism, drive):
-    model = model_lib.make_model(engine, mechanism, drive)
-    return model, make_layout(engine, model)
+from .simulate import initial_state, integrate_cycle, reset_energies, setup
 
 
 def _cycle_residual(z, engine, mechanism, drive, numerics, adjoint):
     """F(z) = Phi(z) - z on the scaled periodic part of the state."""
-    model, layout = _setup(engine, mechanism, drive)
+    model, layout = setup(engine, mechanism, drive)
     y0 = layout.with_periodic_part(initial_state(engine, layout), z)
     sol = integrate_cycle(
         engine,
@@ -40,7 +34,6 @@ def _cycle_residual(z, engine, mechanism, drive, numerics, adjoint):
         layout,
         numerics,
         y0,
-        cycle_start(engine),
         save_grid=False,
         adjoint=adjoint,
     )
@@ -49,7 +42,7 @@ def _cycle_residual(z, engine, mechanism, drive, numerics, adjoint):
 
 def _warm_start(engine, mechanism, drive, numerics):
     """Periodic part after `warmup_cycles` transient cycles from the initial state."""
-    model, layout = _setup(engine, mechanism, drive)
+    model, layout = setup(engine, mechanism, drive)
     y = initial_state(engine, layout)
     for _ in range(numerics.warmup_cycles):
         sol = integrate_cycle(
@@ -58,7 +51,6 @@ def _warm_start(engine, mechanism, drive, numerics):
             layout,
             numerics,
             y,
-            cycle_start(engine),
             save_grid=False,
             adjoint=diffrax.RecursiveCheckpointAdjoint(),
         )

@@ -117,6 +117,12 @@ _EXTRA_SCALES = {"ring_film": lambda e: e.ring.roughness}
 _EXTRA_INITIAL = {"ring_film": 2e-6}  # m: a typical mid-stroke ring film to start from
 
 
+def setup(engine: Engine, mechanism: Mechanism, drive: str):
+    """The model (structure + pressure table) and the state layout for one engine."""
+    model = model_lib.make_model(engine, mechanism, drive)
+    return model, make_layout(engine, model)
+
+
 def make_layout(engine: Engine, model: model_lib.Model) -> Layout:
     mech = model.mechanism
     omega0 = engine.operating.speed
@@ -175,9 +181,10 @@ def _solver():
     return diffrax.Kvaerno5(root_finder=root_finder)
 
 
-def integrate_cycle(engine, model, layout, numerics, y0, phi0, *, save_grid, adjoint):
-    """Integrate one cycle phi0 -> phi0 + 4 pi. Returns the diffrax Solution; with
-    save_grid its ys are the n_save grid states followed by the final state."""
+def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
+    """Integrate the kept cycle from its start (`cycle_start`) over 4 pi. Returns the
+    diffrax Solution; with save_grid its ys are the n_save grid states, then the final one."""
+    phi0 = cycle_start(engine)
     phi1 = phi0 + CYCLE
     if save_grid:
         ts = phi0 + CYCLE * jnp.arange(numerics.n_save) / numerics.n_save
@@ -224,30 +231,21 @@ def reset_energies(layout: Layout, y):
     return layout.join(jnp.zeros_like(t), q_rest, qd, extras, jnp.zeros_like(e))
 
 
+_REVERSE = diffrax.RecursiveCheckpointAdjoint()
+
+
 @eqx.filter_jit
 def _transient_cycle(engine, mechanism, drive, numerics, y0):
     """One cycle from y0 (saving the output grid). Returns (grid + final states, code, steps)."""
-    model = model_lib.make_model(engine, mechanism, drive)
-    layout = make_layout(engine, model)
-    sol = integrate_cycle(
-        engine,
-        model,
-        layout,
-        numerics,
-        y0,
-        cycle_start(engine),
-        save_grid=True,
-        adjoint=diffrax.RecursiveCheckpointAdjoint(),
-    )
+    model, layout = setup(engine, mechanism, drive)
+    sol = integrate_cycle(engine, model, layout, numerics, y0, save_grid=True, adjoint=_REVERSE)
     return sol.ys, sol.result, sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
 
 
 @eqx.filter_jit
 def _assemble(engine, mechanism, drive, numerics, y0, ys, n_acc, n_rej, residual):
-    model = model_lib.make_model(engine, mechanism, drive)
-    return assemble(
-        engine, model, make_layout(engine, model), y0, ys, n_acc, n_rej, residual, numerics
-    )
+    model, layout = setup(engine, mechanism, drive)
+    return assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics)
 
 
 @eqx.filter_jit
@@ -255,20 +253,10 @@ def _periodic_cycle(engine, mechanism, drive, numerics):
     """Periodic orbit by shooting, then the kept cycle on it; one compiled program."""
     from .periodic import periodic_state
 
-    model = model_lib.make_model(engine, mechanism, drive)
-    layout = make_layout(engine, model)
+    model, layout = setup(engine, mechanism, drive)
     z, residual = periodic_state(engine, mechanism, drive, numerics)
     y0 = layout.with_periodic_part(initial_state(engine, layout), z)
-    sol = integrate_cycle(
-        engine,
-        model,
-        layout,
-        numerics,
-        y0,
-        cycle_start(engine),
-        save_grid=True,
-        adjoint=diffrax.RecursiveCheckpointAdjoint(),
-    )
+    sol = integrate_cycle(engine, model, layout, numerics, y0, save_grid=True, adjoint=_REVERSE)
     n_acc, n_rej = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
     out = assemble(engine, model, layout, y0, sol.ys, n_acc, n_rej, residual, numerics)
     return out, sol.ys, sol.result
@@ -339,14 +327,13 @@ def simulate(
     )
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")
-    model = model_lib.make_model(engine, mechanism, drive)
-    layout = make_layout(engine, model)
     if cycles is None:
         out, ys, code = _periodic_cycle(engine, mechanism, drive, numerics)
         codes, residual = [code], out[3]["periodicity_residual"]
     else:
         if cycles < 1:
             raise ValueError(f"cycles={cycles}: allowed cycles >= 1")
+        _, layout = setup(engine, mechanism, drive)
         y0 = initial_state(engine, layout)
         codes = []
         for k in range(cycles):
