@@ -16,6 +16,7 @@ import argparse
 import numpy as np
 
 import jaxengine as je
+from jaxengine.results import energy_balance_residual
 
 COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 
@@ -24,14 +25,7 @@ def report(engine, result) -> None:
     c = {k: np.asarray(v) for k, v in result.channels.items()}
     theta = c["crank_angle"]
     L = {k: float(v) for k, v in result.losses.items()}
-    balance = (
-        L["gas_work"]
-        - L["load_work"]
-        - L["total"]
-        - L["film_normal_work"]
-        - L["kinetic_energy_change"]
-        - L["potential_energy_change"]
-    )
+    balance = float(energy_balance_residual(result.losses))
     print(f"energy balance residual {balance:.2e} J of gas work {L['gas_work']:.4f} J")
     print("losses [J/cycle]:", {k: round(v, 4) for k, v in L.items()})
     i = np.argmin(c["ring_film"])

@@ -162,6 +162,20 @@ def make_result(assembled, grid_states, codes, residual, numerics) -> Result:
     return Result(channels=channels, losses=losses, ok=ok, stats=stats, failure=failure)
 
 
+def energy_balance_residual(losses: dict) -> jax.Array:
+    """Energy per cycle that the balance misses [J] (MODEL.md 5):
+    W_gas - W_load - friction - squeeze-film work - change of kinetic and potential energy.
+    Zero up to the integration tolerance."""
+    return (
+        losses["gas_work"]
+        - losses["load_work"]
+        - losses["total"]
+        - losses.get("film_normal_work", 0.0)
+        - losses["kinetic_energy_change"]
+        - losses["potential_energy_change"]
+    )
+
+
 def engine_order_spectrum(signal, cycles: int = 1):
     """Amplitude spectrum of a periodic channel in engine orders.
 

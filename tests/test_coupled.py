@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import jaxengine as je
+from jaxengine.results import energy_balance_residual
 
 COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True, rtol=1e-6, atol=1e-6)
 
@@ -21,14 +22,7 @@ def test_energy_balance_with_friction(coupled):
     """gas - load - friction - squeeze-film work - dT - dV closes per cycle (issue: 0.2 %)."""
     _, result = coupled
     L = {k: float(v) for k, v in result.losses.items()}
-    residual = (
-        L["gas_work"]
-        - L["load_work"]
-        - L["total"]
-        - L["film_normal_work"]
-        - L["kinetic_energy_change"]
-        - L["potential_energy_change"]
-    )
+    residual = float(energy_balance_residual(result.losses))
     # the accumulators integrate the same powers the dynamics feel, at rtol 1e-6 on the
     # scaled state: far inside the 0.2 % the issue asks for
     assert abs(residual) < 2e-3 * L["gas_work"], L
