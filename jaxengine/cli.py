@@ -27,7 +27,14 @@ EXIT_USAGE = 2  # bad input of any kind (argparse's code for usage errors too)
 EXIT_IO = 1  # the run succeeded but its outputs could not be written
 _RPM = 2.0 * math.pi / 60.0
 _CYCLE = 4.0 * math.pi  # crank angle of one four-stroke cycle, rad
-_BALANCE = ("total", "gas_work", "load_work", "kinetic_energy_change", "potential_energy_change")
+_BALANCE = (
+    "total",
+    "gas_work",
+    "load_work",
+    "kinetic_energy_change",
+    "potential_energy_change",
+    "film_normal_work",
+)
 
 
 class UsageError(Exception):
@@ -186,7 +193,7 @@ def summary_rows(result, engine) -> list[tuple[str, str, str]]:
         k = int(np.argmax(p))
         angle = float(np.asarray(ch["crank_angle"])[k])
         rows.append(("peak cylinder pressure", f"{p[k] / 1e5:.2f}", f"bar at {angle:.1f} deg"))
-    for key in ("gas_work", "load_work", "kinetic_energy_change"):
+    for key in ("gas_work", "load_work", "kinetic_energy_change", "film_normal_work"):
         if key in losses:
             rows.append((key.replace("_", " "), f"{losses[key]:.3f}", "J/cycle"))
     friction = [k for k in losses if k not in _BALANCE]

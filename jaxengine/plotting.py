@@ -341,7 +341,7 @@ def energy_losses(result, engine) -> Figure | None:
     ax.set_xlim(0.0, 1.15 * float(values.max()))  # room for the percentage labels
     ax.set_axisbelow(True)
     ax.set_xlabel("Energy loss [J per cycle]")
-    ax.set_title(f"Energy loss per conjunction, total {total:.2f} J (cf. {_SEED}, Fig. 18)")
+    ax.set_title(f"Energy loss per conjunction, total {total:.2f} J\n(cf. {_SEED}, Fig. 18)")
     ax.grid(True, axis="x", color="0.92")
     return fig
 
