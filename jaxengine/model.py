@@ -11,7 +11,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from . import dynamics, gas, tribology
+from . import dynamics, gas, kinematics, tribology
 from .dynamics import Mechanism
 from .params import Engine
 
@@ -30,13 +30,6 @@ def make_model(engine: Engine, mechanism: Mechanism, drive: str = "dynamometer")
     if drive not in DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {DRIVES}")
     return Model(mechanism=mechanism, pressure=gas.pressure_table(engine), drive=drive)
-
-
-def cycle_angle(engine: Engine, phi) -> jax.Array:
-    """Cycle crank angle theta [rad] (0 = firing TDC) from the geometric crank angle phi."""
-    from .kinematics import tdc_angle
-
-    return phi - tdc_angle(engine.geometry)
 
 
 def crown_height(engine: Engine) -> jax.Array:
@@ -272,7 +265,7 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
     """
     mech = model.mechanism
     c, cd = dynamics.unpack(mech, q), dynamics.unpack(mech, qd)
-    theta = cycle_angle(engine, c["phi"])
+    theta = kinematics.cycle_angle(c["phi"], engine.geometry)
     p = gas.cylinder_pressure(theta, model.pressure)
     area = jnp.pi * engine.geometry.bore**2 / 4
     gas_force = -(p - engine.combustion.crankcase_pressure) * area
