@@ -130,19 +130,15 @@ def crank_cg(engine: Engine, c: dict) -> jax.Array:
 
 
 def _point_coordinates(engine: Engine, mechanism: Mechanism, q):
-    """Mass-centre coordinates and body angles whose rates make up the translational and
-    planar kinetic energy, with their weights: T = sum_k w_k (d r_k/dt)^2 / 2.
-
-    Returns:
-        (r, w, heights): r the coordinates [m or rad], w the masses/inertias [kg or
-        kg m^2], heights the indices of the vertical coordinates (for gravity).
-    """
+    """Mass-centre coordinates and body angles r [m or rad] whose rates make up the
+    translational and planar kinetic energy T = sum_k w_k (d r_k/dt)^2 / 2 (weights w_k
+    from `_point_weights`, vertical entries marked by `_HEIGHTS`)."""
     m = engine.masses
     c = unpack(mechanism, q)
     cp, pin = crankpin(engine, c), gudgeon_pin(engine, c)
     rod_cg = cp + (m.conrod_cg_from_big_end / engine.geometry.conrod_length) * (pin - cp)
     piston_cg = piston_point(engine, c, -m.piston_cg_below_pin)
-    r = jnp.concatenate(
+    return jnp.concatenate(
         [
             rod_cg,
             jnp.atleast_1d(conrod_angle(engine, c)),
@@ -151,8 +147,13 @@ def _point_coordinates(engine: Engine, mechanism: Mechanism, q):
             crank_cg(engine, c),
         ]
     )
+
+
+def _point_weights(engine: Engine) -> jax.Array:
+    """Masses [kg] and inertias [kg m^2] of the entries of `_point_coordinates`."""
+    m = engine.masses
     m_piston = m.piston + m.pin
-    w = jnp.stack(
+    return jnp.stack(
         [
             m.conrod,
             m.conrod,
@@ -164,7 +165,6 @@ def _point_coordinates(engine: Engine, mechanism: Mechanism, q):
             m.crank_mass,
         ]
     )
-    return r, w
 
 
 _HEIGHTS = jnp.array([0, 1, 0, 0, 1, 0, 0, 1], dtype=bool)  # which entries of r are y
@@ -187,8 +187,8 @@ def _rotor_kinetic(engine: Engine, mechanism: Mechanism, q, qd):
 
 def energies(engine: Engine, mechanism: Mechanism, q, qd):
     """Total kinetic and potential (gravity) energy of the mechanism, J."""
-    r, v = jax.jvp(lambda q: _point_coordinates(engine, mechanism, q)[0], (q,), (qd,))
-    w = _point_coordinates(engine, mechanism, q)[1]
+    r, v = jax.jvp(lambda q: _point_coordinates(engine, mechanism, q), (q,), (qd,))
+    w = _point_weights(engine)
     kinetic = 0.5 * jnp.sum(w * v**2) + _rotor_kinetic(engine, mechanism, q, qd)
     potential = GRAVITY * jnp.sum(jnp.where(_HEIGHTS, w * r, 0.0))
     return kinetic, potential
@@ -208,9 +208,9 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd):
     """
 
     def coords(q):
-        return _point_coordinates(engine, mechanism, q)[0]
+        return _point_coordinates(engine, mechanism, q)
 
-    w = _point_coordinates(engine, mechanism, q)[1]
+    w = _point_weights(engine)
     jac = jax.jacfwd(coords)(q)
     _, convective = jax.jvp(lambda q: jax.jvp(coords, (q,), (qd,))[1], (q,), (qd,))
     weight = GRAVITY * jnp.where(_HEIGHTS, w, 0.0)
