@@ -11,8 +11,9 @@ common start state: the state after one transient cycle from rest (jaxengine at 
 default rtol = atol = 1e-7), with time and energy accumulators reset, i.e. the start of
 the kept cycle of `je.simulate(engine, cycles=2)`. Compared are
 
-* jaxengine's own solver (`simulate.integrate_cycle`: Kvaerno5 + Newton, PID controller)
-  at rtol = atol in a ladder, and
+* jaxengine's own solvers (`simulate.integrate_cycle` with the PID controller): its
+  default Rodas4 (Rosenbrock, `jaxengine/rodas.py`) and diffrax's Kvaerno5 + Newton, at
+  rtol = atol in a ladder, and
 * `scipy.integrate.solve_ivp` with Radau, BDF and LSODA on the same vector field
   (`simulate.vector_field`, jit-compiled with its arguments closed over, called with
   NumPy arrays) and its jit-compiled forward-mode Jacobian passed as `jac=`, at
@@ -25,13 +26,13 @@ and stops at the first tolerance within 0.1 % of it ("equal accuracy"). Wall tim
 exclude compilation: jaxengine's is a second call of the compiled solve, SciPy's jitted
 functions are warmed up before the solves.
 
-The gradient of the total friction with respect to crank_offset, skirt_clearance,
-bearing_clearance and ring_tension (the model rebuilt from the engine inside the
-differentiated function; start state held fixed in the scaled variables) is taken by
-jaxengine in reverse mode through `integrate_cycle` (RecursiveCheckpointAdjoint) at its
-equal-accuracy tolerance, and by central finite differences with the fastest SciPy
-solver at its equal-accuracy tolerance (8 solves; step 1e-2 of the value, 10 um for a
-zero offset).
+The gradient of the total friction with respect to every design parameter of
+`je.DESIGN_PARAMS` (all but speed and load torque, the operating point; the model rebuilt
+from the engine inside the differentiated function; start state held fixed in the scaled
+variables) is taken by jaxengine in reverse mode through `integrate_cycle`
+(RecursiveCheckpointAdjoint) at its equal-accuracy tolerance, and by central finite
+differences with the fastest SciPy solver at its equal-accuracy tolerance (two solves a
+parameter; step 1e-2 of the value, 10 um for a zero offset).
 
 `--span DEG` integrates only the first DEG degrees of the cycle from the rest state
 (no transient cycle, reference at 1e-9): a development aid, not a benchmark.
@@ -67,7 +68,9 @@ S = importlib.import_module("jaxengine.simulate")  # the module (`je.simulate` i
 
 MECHANISM = Mechanism(secondary_motion=True, journal_motion=True, conjunctions=True)
 DRIVE = "dynamometer"
-GRADIENT_PARAMS = ("crank_offset", "skirt_clearance", "bearing_clearance", "ring_tension")
+# every design parameter but the operating point (speed and load torque)
+GRADIENT_PARAMS = tuple(p for p in je.DESIGN_PARAMS if p not in ("speed", "load_torque"))
+JAXENGINE_SOLVERS = ("rodas4", "kvaerno5")
 NOT_FRICTION = ("gas", "load", "film_normal")
 ACCURACY = 1e-3  # relative error on the total friction that counts as "equal accuracy"
 START_RTOL = 1e-7  # the transient cycle that makes the common start state
@@ -78,8 +81,8 @@ FD_ZERO_STEP = 10e-6  # m, for a parameter at zero (the crank offset)
 
 LADDERS = {
     "full": {
-        "jaxengine": (1e-4, 1e-5, 1e-6, 1e-7),  # same loose end as SciPy's
-        "scipy": (1e-4, 1e-5, 1e-6, 1e-7, 1e-8),
+        "jaxengine": (1e-3, 1e-4, 1e-5, 1e-6, 1e-7),  # same loose end as SciPy's
+        "scipy": (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8),
     },
     # 1e-7 shares its compiled program with the transient cycle to the start state
     "quick": {"jaxengine": (1e-7,), "scipy": (1e-5, 1e-6)},
@@ -100,13 +103,13 @@ def total_friction(layout, y):
     return -sum(frictions, jnp.zeros(()))
 
 
-def _integrate(engine, model, layout, y0, rtol, span, max_steps, adjoint):
+def _integrate(engine, model, layout, y0, rtol, span, max_steps, adjoint, solver="rodas4"):
     """Final state, accepted and rejected steps and result code of jaxengine's solve.
 
     span None: `simulate.integrate_cycle` (the whole cycle). Otherwise the same solver
     and controller (copied from integrate_cycle) over the first `span` radians."""
     if span is None:
-        numerics = S.Numerics(rtol=rtol, atol=rtol, max_steps=max_steps)
+        numerics = S.Numerics(rtol=rtol, atol=rtol, max_steps=max_steps, solver=solver)
         sol = S.integrate_cycle(
             engine, model, layout, numerics, y0, save_grid=False, adjoint=adjoint
         )
@@ -114,7 +117,7 @@ def _integrate(engine, model, layout, y0, rtol, span, max_steps, adjoint):
         phi0 = S.cycle_start(engine)
         sol = diffrax.diffeqsolve(
             diffrax.ODETerm(S.vector_field),
-            S._solver(),
+            S._solver(solver, layout),
             t0=phi0,
             t1=phi0 + span,
             dt0=1e-3,
@@ -131,12 +134,20 @@ def _integrate(engine, model, layout, y0, rtol, span, max_steps, adjoint):
 
 
 @eqx.filter_jit
-def jaxengine_solve(engine, y0, rtol, span, max_steps):
-    """(total friction, final state, accepted, rejected, ok) of one solve; rtol, span and
-    max_steps are static (Python numbers): one compiled program per tolerance."""
+def jaxengine_solve(engine, y0, rtol, span, max_steps, solver="rodas4"):
+    """(total friction, final state, accepted, rejected, ok) of one solve; rtol, span,
+    max_steps and solver are static (Python values): one compiled program per tolerance."""
     model, layout = S.setup(engine, MECHANISM, DRIVE)
     y1, n_acc, n_rej, code = _integrate(
-        engine, model, layout, y0, rtol, span, max_steps, diffrax.RecursiveCheckpointAdjoint()
+        engine,
+        model,
+        layout,
+        y0,
+        rtol,
+        span,
+        max_steps,
+        diffrax.RecursiveCheckpointAdjoint(),
+        solver,
     )
     ok = (code == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(y1))
     return total_friction(layout, y1), y1, n_acc, n_rej, ok
@@ -148,16 +159,18 @@ def _timed(f, *args):
     return out, time.perf_counter() - t0
 
 
-def run_jaxengine(engine, y0, rtol, span, max_steps=LADDER_MAX_STEPS, warm=True) -> dict:
+def run_jaxengine(
+    engine, y0, rtol, span, max_steps=LADDER_MAX_STEPS, warm=True, solver="rodas4"
+) -> dict:
     """One tolerance: a first call (compile + run) and, with warm, a timed second call
     (without, wall_s is the first call's: used for the reference)."""
-    out, first = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps)
+    out, first = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps, solver)
     wall = first
     if warm:
-        out, wall = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps)
+        out, wall = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps, solver)
     loss, _, n_acc, n_rej, ok = out
     return {
-        "solver": "jaxengine Kvaerno5+Newton",
+        "solver": f"jaxengine {solver}",
         "rtol": rtol,
         "atol": rtol,
         "friction_J": float(loss),
@@ -448,10 +461,14 @@ def main() -> None:
     print(_format_row(reference) + "  (reference; wall s: first call)", flush=True)
 
     rows, chosen = [], {}
-    je_rows, chosen["jaxengine"] = climb(
-        lambda r: run_jaxengine(engine, y0, r, span), ladders["jaxengine"], ref, "jaxengine"
-    )
-    rows += je_rows
+    for solver in JAXENGINE_SOLVERS:
+        je_rows, chosen[f"jaxengine {solver}"] = climb(
+            lambda r, s=solver: run_jaxengine(engine, y0, r, span, solver=s),
+            ladders["jaxengine"],
+            ref,
+            f"jaxengine {solver}",
+        )
+        rows += je_rows
 
     fun, jac = scipy_functions(engine, model, layout)
     y0_np = np.asarray(y0)
@@ -472,7 +489,7 @@ def main() -> None:
     for row in chosen.values():
         if row is not None:
             print(_format_row(row))
-    je_row = chosen["jaxengine"]
+    je_row = chosen["jaxengine rodas4"]  # the default solver
     passing = {m: chosen[m] for m in methods if chosen[m] is not None}
     summary = {}
     if je_row is not None and passing:
@@ -483,6 +500,11 @@ def main() -> None:
             "scipy_over_jaxengine_time": {
                 m: r["wall_s"] / je_row["wall_s"] for m, r in passing.items()
             },
+            "kvaerno5_over_rodas4_time": (
+                chosen["jaxengine kvaerno5"]["wall_s"] / je_row["wall_s"]
+                if chosen["jaxengine kvaerno5"] is not None
+                else None
+            ),
         }
         print(
             f"\nfastest SciPy ({fastest}) / jaxengine wall time at equal accuracy: "
@@ -506,9 +528,10 @@ def main() -> None:
         print(
             f"jaxengine reverse mode: {grad['jaxengine_reverse']['warm_s']:.2f} s warm "
             f"({grad['jaxengine_reverse']['first_call_s (compile + run)']:.1f} s first call); "
-            f"SciPy {fastest} central differences (8 solves): "
+            f"SciPy {fastest} central differences ({2 * len(GRADIENT_PARAMS)} solves): "
             f"{grad['scipy_central_differences']['wall_s']:.2f} s; ratio FD/AD "
-            f"{grad['fd_over_ad_time']:.2f}"
+            f"{grad['fd_over_ad_time']:.2f}; gradient / one forward cycle "
+            f"{grad['jaxengine_reverse']['warm_s'] / je_row['wall_s']:.2f}"
         )
 
     info["load_average_at_end"] = os.getloadavg()

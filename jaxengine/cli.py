@@ -99,6 +99,12 @@ def _add_simulate(sub) -> None:
         help="coupled (default): piston secondary motion, ring film, crank in its main "
         "bearings, friction; foundation: rigid frictionless crank train",
     )
+    p.add_argument(
+        "--solver",
+        choices=("rodas4", "kvaerno5"),
+        default="rodas4",
+        help="ODE solver: rodas4 (default, Rosenbrock) or kvaerno5 (ESDIRK + Newton)",
+    )
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out/)")
 
 
@@ -278,7 +284,9 @@ def _run_simulate(args, options: dict) -> int:
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
     try:
-        result = _simulate(engine, args.cycles, {**MODELS[args.model], **options})
+        result = _simulate(
+            engine, args.cycles, {**MODELS[args.model], "solver": args.solver, **options}
+        )
     except (SimulationError, ConfigError, eqx.EquinoxRuntimeError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UsageError(f"simulation failed: {first}") from None

@@ -74,16 +74,16 @@ def _broyden(engine, mechanism, drive, numerics) -> Orbit:
         return ys, jnp.where(ok, f, jnp.inf), sol.result, stats
 
     z0 = layout.periodic_part(initial_state(engine, layout))
-    ys, f, result, (n_acc, n_rej) = run(z0)
     b0 = -jnp.eye(z0.shape[0], dtype=z0.dtype)
 
     def cond(carry):
         k, _, f, *_ = carry
-        return (
-            (_rms(f) > numerics.newton_tol) & jnp.all(jnp.isfinite(f)) & (k < numerics.max_newton)
-        )
+        iterate = (_rms(f) > numerics.newton_tol) & jnp.all(jnp.isfinite(f))
+        return (k == 0) | (iterate & (k < numerics.max_newton))
 
     def body(carry):
+        # k = 0 is the warm-up cycle from rest: f = 0 there, so the step is zero. Running it
+        # inside the loop keeps a single traced copy of the cycle (compile time).
         k, z, f, b, *_ = carry
         step = -jnp.linalg.solve(b, f)
         # a Newton step is f / (1 - mu) along a mode of multiplier mu: more than ten
@@ -92,12 +92,15 @@ def _broyden(engine, mechanism, drive, numerics) -> Orbit:
         step = step * jnp.minimum(1.0, cap)
         z_new = z + step
         ys, f_new, result, (n_acc, n_rej) = run(z_new)
-        update = jnp.outer(f_new - f - b @ step, step) / jnp.dot(step, step)
+        update = jnp.outer(f_new - f - b @ step, step) / jnp.maximum(jnp.dot(step, step), 1e-300)
         learn = (k > numerics.warmup_cycles) & jnp.all(jnp.isfinite(update))
         b = jnp.where(learn, b + update, b)
         return k + 1, z_new, f_new, b, ys, result, n_acc, n_rej
 
-    carry = (1, z0, f, b0, ys, result, n_acc, n_rej)
+    ys_shape, _, _, steps_shape = jax.eval_shape(run, z0)
+    zeros = lambda s: jnp.zeros(s.shape, s.dtype)  # noqa: E731
+    carry = (0, z0, jnp.zeros_like(z0), b0, zeros(ys_shape), diffrax.RESULTS.successful)
+    carry += tuple(zeros(s) for s in steps_shape)
     k, z, f, _, ys, result, n_acc, n_rej = jax.lax.while_loop(cond, body, carry)
     return Orbit(z, ys, _rms(f), result, n_acc, n_rej, k)
 

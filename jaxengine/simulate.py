@@ -24,6 +24,7 @@ from .dynamics import Mechanism
 from .kinematics import tdc_angle
 from .params import Engine
 from .results import Result, assemble, make_result
+from .rodas import Rodas4
 
 CYCLE = 4.0 * math.pi
 
@@ -38,6 +39,8 @@ class Numerics(eqx.Module):
         newton_tol: tolerance on the RMS periodicity residual of the scaled state.
         max_newton: most cycles the shooting problem may integrate (warm-up included).
         warmup_cycles: plain transient cycles from rest before Broyden starts learning.
+        solver: "rodas4" (default: Rosenbrock, one Jacobian and LU per step,
+            `jaxengine.rodas`) or "kvaerno5" (diffrax's ESDIRK with Newton iterations).
     """
 
     rtol: float = eqx.field(static=True, default=1e-6)
@@ -47,6 +50,7 @@ class Numerics(eqx.Module):
     newton_tol: float = eqx.field(static=True, default=1e-6)
     max_newton: int = eqx.field(static=True, default=30)
     warmup_cycles: int = eqx.field(static=True, default=1)
+    solver: str = eqx.field(static=True, default="rodas4")
 
 
 class Layout(eqx.Module):
@@ -196,9 +200,18 @@ def vector_field(phi, y, args):
     )
 
 
-def _solver():
-    root_finder = diffrax.with_stepsize_controller_tols(optx.Newton)()
-    return diffrax.Kvaerno5(root_finder=root_finder)
+SOLVERS = ("rodas4", "kvaerno5")
+
+
+def _solver(name: str, layout: Layout):
+    """The ODE solver by name. Rodas4's Jacobian skips the energy accumulators' columns:
+    no rate depends on an accumulator."""
+    if name == "rodas4":
+        return Rodas4(active=tuple(range(1 + layout.n_periodic)))
+    if name == "kvaerno5":
+        root_finder = diffrax.with_stepsize_controller_tols(optx.Newton)()
+        return diffrax.Kvaerno5(root_finder=root_finder)
+    raise ValueError(f"solver={name!r}: allowed {SOLVERS}")
 
 
 def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
@@ -213,7 +226,7 @@ def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
         saveat = diffrax.SaveAt(t1=True)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field),
-        _solver(),
+        _solver(numerics.solver, layout),
         t0=phi0,
         t1=phi1,
         dt0=1e-3,
@@ -307,6 +320,7 @@ def simulate(
     newton_tol: float | None = None,
     max_newton: int = 30,
     warmup_cycles: int = 1,
+    solver: str = "rodas4",
     progress=None,
     throw: bool = True,
 ) -> Result:
@@ -335,6 +349,7 @@ def simulate(
             (default 100 * rtol: the one-cycle map carries integration noise ~10-30 rtol
             in the ring-film component, so a tighter default only spends cycles on noise).
         max_newton, warmup_cycles: shooting controls.
+        solver: "rodas4" (Rosenbrock, the default) or "kvaerno5" (ESDIRK + Newton).
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
@@ -359,7 +374,10 @@ def simulate(
         newton_tol=_PERIODIC_TOL_OVER_RTOL * rtol if newton_tol is None else newton_tol,
         max_newton=max_newton,
         warmup_cycles=warmup_cycles,
+        solver=solver,
     )
+    if solver not in SOLVERS:
+        raise ValueError(f"solver={solver!r}: allowed {SOLVERS}")
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")
     if cycles is None:

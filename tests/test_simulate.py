@@ -185,6 +185,25 @@ def test_solver_failure(engine, foundation):
     assert "fastest state there: phi_rate of the crank rotation" in result.failure
 
 
+def test_solvers_agree(engine, foundation, periodic):
+    """Rodas4 (the default) and Kvaerno5 + Newton integrate the same periodic orbit: the
+    cycle's work to 1e-7 (measured 1.7e-8 at rtol 1e-10; Rodas4's gas work is within
+    2e-11 of the calibrated 4 pi x load torque, Kvaerno5's within 1.7e-8)."""
+    kvaerno = je.simulate(engine, solver="kvaerno5", **foundation)
+    assert bool(kvaerno.ok), kvaerno.failure
+    for key in ("gas_work", "load_work"):
+        rodas = float(periodic.losses[key])
+        assert abs(float(kvaerno.losses[key]) / rodas - 1) < 1e-7, key
+    np.testing.assert_allclose(
+        kvaerno.channels["speed"], periodic.channels["speed"], rtol=1e-7, atol=0
+    )
+
+
+def test_unknown_solver_is_rejected(engine, foundation):
+    with pytest.raises(ValueError, match="solver='euler': allowed"):
+        je.simulate(engine, solver="euler", **{**foundation})
+
+
 def test_zero_cycles_is_rejected(engine, foundation):
     with pytest.raises(ValueError, match="cycles"):
         je.simulate(engine, cycles=0, **foundation)

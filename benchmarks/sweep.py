@@ -1,0 +1,150 @@
+"""Benchmark: a sweep of N designs, `vmap` against a Python loop over the jitted single
+simulation, for N = 1, 8, 64, 256 (designs per second).
+
+Not a timed test: run it by hand, e.g.
+
+    .venv/bin/python benchmarks/sweep.py                  # one transient cycle a design
+    .venv/bin/python benchmarks/sweep.py --periodic       # the periodic orbit a design
+    .venv/bin/python benchmarks/sweep.py --sizes 1,8 --json /tmp/sweep.json   # smoke run
+
+The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
+(+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the
+first N of the same 256 designs make the size-N sweep. One design is `je.simulate` of the
+coupled model (default numerics) returning the total friction loss and `ok`: by default
+one cycle from rest (`cycles=1`), with --periodic the periodic steady state.
+
+The loop is one jitted single-design function called design by design (compiled once,
+on the first design, which is not timed); its time for N designs is the time of the
+first N calls of one pass over all designs. Each vmapped size is its own compiled program
+(first call = compile + run, then a timed second call). Both paths must agree: the
+largest relative difference of the losses is printed and recorded.
+
+Prints a table and writes it with the machine to benchmarks/results/sweep.json (default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxengine as je
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from scipy_baseline import machine  # noqa: E402
+
+NAMES = ("crank_offset", "skirt_clearance", "bearing_clearance", "ring_tension")
+SIZES = (1, 8, 64, 256)
+
+
+def designs(engine: je.Engine, n: int, seed: int = 0) -> np.ndarray:
+    """n designs [SI] of a Latin hypercube (rows: NAMES)."""
+    base = np.array([float(je.get_param(engine, p)) for p in NAMES])
+    lo = np.array([base[0] - 3e-3, *(0.8 * base[1:])])
+    hi = np.array([base[0] + 3e-3, *(1.25 * base[1:])])
+    rng = np.random.default_rng(seed)
+    cells = np.stack([rng.permutation(n) for _ in NAMES], axis=1)
+    return lo + (cells + rng.uniform(size=(n, len(NAMES)))) / n * (hi - lo)
+
+
+def single(engine: je.Engine, periodic: bool):
+    """x (NAMES, SI) -> (total friction [J], ok) of one simulation."""
+    options = {} if periodic else {"cycles": 1}
+
+    def run(x):
+        design = je.with_params(engine, **dict(zip(NAMES, x, strict=True)))
+        result = je.simulate(design, throw=False, **options)
+        return result.losses["total"], result.ok
+
+    return run
+
+
+def _timed(f, *args):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(f(*args))
+    return out, time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--periodic", action="store_true", help="periodic orbit per design")
+    parser.add_argument("--sizes", default=",".join(map(str, SIZES)))
+    parser.add_argument("--json", default=None, help="default: benchmarks/results/sweep.json")
+    args = parser.parse_args()
+    sizes = tuple(int(s) for s in args.sizes.split(","))
+    info = machine()
+    print(json.dumps(info), flush=True)
+    engine = je.presets.ricardo_e6()
+    xs = jnp.asarray(designs(engine, max(sizes)))
+    run = single(engine, args.periodic)
+
+    looped = jax.jit(run)
+    _, loop_compile = _timed(looped, xs[0])
+    loop_losses, loop_ok, loop_elapsed = [], [], []
+    t0 = time.perf_counter()
+    for x in xs:
+        loss, ok = jax.block_until_ready(looped(x))
+        loop_losses.append(float(loss))
+        loop_ok.append(bool(ok))
+        loop_elapsed.append(time.perf_counter() - t0)
+    loop_losses = np.array(loop_losses)
+
+    print(
+        f"{'N':>5} {'loop s':>9} {'loop /s':>8} {'vmap s':>9} {'vmap /s':>8} {'ratio':>6}"
+        f" {'compile s':>9} {'max rel diff':>12} {'failed':>6}"
+    )
+    rows = []
+    vmapped = jax.jit(jax.vmap(run))
+    for n in sizes:
+        out, first = _timed(vmapped, xs[:n])
+        (losses, oks), wall = _timed(vmapped, xs[:n])
+        losses = np.asarray(losses)
+        loop_s = loop_elapsed[n - 1]
+        diff = np.max(np.abs(losses - loop_losses[:n]) / np.abs(loop_losses[:n]))
+        row = {
+            "N": n,
+            "loop_s": loop_s,
+            "loop_designs_per_s": n / loop_s,
+            "vmap_s": wall,
+            "vmap_designs_per_s": n / wall,
+            "vmap_over_loop_throughput": loop_s / wall,
+            "vmap_compile_s": first - wall,
+            "max_relative_difference": float(diff),
+            "failed_vmap": int(np.sum(~np.asarray(oks))),
+            "failed_loop": int(np.sum(~np.array(loop_ok[:n]))),
+        }
+        rows.append(row)
+        print(
+            f"{n:>5} {loop_s:>9.2f} {n / loop_s:>8.3f} {wall:>9.2f} {n / wall:>8.3f}"
+            f" {loop_s / wall:>6.2f} {first - wall:>9.1f} {diff:>12.2e}"
+            f" {row['failed_vmap']:>6}",
+            flush=True,
+        )
+    info["load_average_at_end"] = os.getloadavg()
+    out = {
+        "command": " ".join(["benchmarks/sweep.py", *sys.argv[1:]]),
+        "machine": info,
+        "simulation": "periodic orbit" if args.periodic else "one cycle from rest (cycles=1)",
+        "designs": {"names": NAMES, "values_SI": np.asarray(xs).tolist()},
+        "loop_compile_s": loop_compile,
+        "peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "rows": rows,
+    }
+    path = args.json or os.path.join(
+        os.path.dirname(os.path.abspath(__file__)), "results", "sweep.json"
+    )
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(out, f, indent=2)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""Rodas4 (jaxengine/rodas.py) against closed-form solutions: order of accuracy, dense
+output, stiff decay (L-stability / stiff accuracy), the active-column Jacobian, and
+derivatives through the solve against finite differences."""
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxengine.rodas import Rodas4
+
+jax.config.update("jax_enable_x64", True)
+
+
+def _riccati(t, y, args):
+    """y' = -2 t y^2 (y(0) = 1: y = 1 / (1 + t^2)); z' = -z + y, driven; w' = 0 unused."""
+    return jnp.stack([-2 * t * y[0] ** 2, -y[1] + jnp.cos(t), 0.0 * y[2]])
+
+
+def _riccati_exact(t):
+    # z' = -z + cos t, z(0) = 0: z = (cos t + sin t - e^-t) / 2
+    return np.array([1 / (1 + t**2), 0.5 * (np.cos(t) + np.sin(t) - np.exp(-t)), 1.0])
+
+
+def _solve(field, y0, t1, *, dt=None, rtol=None, ts=None, solver=None, args=None):
+    controller = (
+        diffrax.ConstantStepSize()
+        if rtol is None
+        else diffrax.PIDController(rtol=rtol, atol=rtol, pcoeff=0.3, icoeff=0.4)
+    )
+    saveat = diffrax.SaveAt(t1=True) if ts is None else diffrax.SaveAt(ts=ts)
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(field),
+        solver or Rodas4(),
+        t0=0.0,
+        t1=t1,
+        dt0=dt if dt is not None else 1e-3,
+        y0=y0,
+        args=args,
+        saveat=saveat,
+        stepsize_controller=controller,
+        max_steps=100_000,
+    )
+
+
+Y0 = jnp.array([1.0, 0.0, 1.0])
+
+
+def test_fourth_order_on_a_nonlinear_nonautonomous_system():
+    errors = []
+    for n in (10, 20, 40, 80):
+        y1 = _solve(_riccati, Y0, 2.0, dt=2.0 / n).ys[-1]
+        errors.append(np.max(np.abs(np.asarray(y1) - _riccati_exact(2.0))))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(orders > 3.7), orders
+    assert errors[-1] < 1e-7
+
+
+def test_dense_output_is_third_order_between_steps():
+    ts = jnp.linspace(0.0, 2.0, 161)[1:-1]
+    errors = []
+    for n in (10, 20, 40):
+        ys = _solve(_riccati, Y0, 2.0, dt=2.0 / n, ts=ts).ys
+        exact = np.stack([_riccati_exact(float(t)) for t in ts])
+        errors.append(np.max(np.abs(np.asarray(ys) - exact)))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(orders > 2.8), orders
+
+
+def _prothero_robinson(t, y, lam):
+    """y' = lam (y - sin t) + cos t: y = sin t whatever the stiffness lam < 0."""
+    return lam * (y - jnp.sin(t)) + jnp.cos(t)
+
+
+def test_stiff_decay_with_steps_far_beyond_the_stiff_time_scale():
+    # h |lam| = 1e5: an L-stable, stiffly accurate method tracks sin t; explicit ones blow up
+    y1 = _solve(_prothero_robinson, jnp.array([1.0]), 2.0, dt=0.1, args=-1e6).ys[-1]
+    assert abs(float(y1[0]) - np.sin(2.0)) < 1e-6
+
+
+@pytest.mark.parametrize("lam", [-1.0, -1e4])
+def test_adaptive_steps_meet_the_tolerance(lam):
+    sol = _solve(_prothero_robinson, jnp.array([0.0]), 10.0, rtol=1e-8, args=lam)
+    assert abs(float(sol.ys[-1][0]) - np.sin(10.0)) < 1e-8
+
+
+def test_active_columns_give_the_full_jacobian_result():
+    full = _solve(_riccati, Y0, 2.0, dt=0.1).ys[-1]
+    active = _solve(_riccati, Y0, 2.0, dt=0.1, solver=Rodas4(active=(0, 1))).ys[-1]
+    np.testing.assert_allclose(np.asarray(active), np.asarray(full), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test_derivative_through_adaptive_solve_matches_finite_differences(mode):
+    def endpoint(lam):
+        def field(t, y, a):
+            return jnp.stack([lam * y[0] ** 2 - y[1], y[0] - 0.5 * y[1]])
+
+        adjoint = (
+            diffrax.RecursiveCheckpointAdjoint() if mode == "reverse" else diffrax.ForwardMode()
+        )
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(field),
+            Rodas4(),
+            t0=0.0,
+            t1=3.0,
+            dt0=1e-2,
+            y0=jnp.array([0.5, 0.2]),
+            stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-10),
+            adjoint=adjoint,
+            max_steps=100_000,
+        )
+        return sol.ys[-1, 0]
+
+    lam = -1.3
+    derivative = jax.grad(endpoint)(lam) if mode == "reverse" else jax.jacfwd(endpoint)(lam)
+    h = 1e-5
+    fd = (endpoint(lam + h) - endpoint(lam - h)) / (2 * h)
+    assert abs(float(derivative) / float(fd) - 1) < 1e-6
