@@ -86,6 +86,22 @@ def _run_chunk(names: tuple, options: tuple, engine, designs):
     return jax.vmap(one)(designs)
 
 
+def _runner(devices):
+    """The chunk function for these devices: on several, the designs are placed split
+    along the batch axis across them (`NamedSharding`) and XLA partitions the vmapped
+    program; results do not depend on the split."""
+    if len(devices) <= 1:
+        return _run_chunk
+    sharding = jax.sharding.NamedSharding(
+        jax.sharding.Mesh(np.asarray(devices), ("design",)), jax.sharding.PartitionSpec("design")
+    )
+
+    def run(names, options, engine, designs):
+        return _run_chunk(names, options, engine, jax.device_put(designs, sharding))
+
+    return run
+
+
 def _save(path: Path, names, designs, done, values) -> None:
     buffer = io.BytesIO()
     np.savez(
@@ -125,6 +141,7 @@ def sweep(
     resume: bool = False,
     max_chunks: int | None = None,
     progress: bool = False,
+    devices=None,
 ) -> dict:
     """Simulate every design and collect its `problem.quantities`.
 
@@ -138,6 +155,9 @@ def sweep(
         resume: continue the sweep in `out` (same names and designs).
         max_chunks: stop after this many chunks in this call (an interruption).
         progress: show a tqdm progress bar on stderr.
+        devices: the devices to split each chunk across (default: all local devices;
+            the chunk is rounded up to a multiple of their number). Results do not
+            depend on it.
 
     Returns:
         The sweep as `load_sweep` gives it.
@@ -148,6 +168,9 @@ def sweep(
         raise ConfigError(f"designs of shape {designs.shape} for {len(names)} parameter(s)")
     n = designs.shape[0]
     chunk = default_chunk(n) if chunk is None else int(chunk)
+    devices = list(jax.local_devices() if devices is None else devices)
+    chunk = -(-chunk // len(devices)) * len(devices)
+    run_chunk = _runner(devices)
     path = None if out is None else Path(out) / SWEEP_FILE
     done = np.zeros(n, dtype=bool)
     values: dict[str, np.ndarray] = {}
@@ -180,7 +203,7 @@ def sweep(
             break
         block = designs[s : s + chunk]
         pad = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])
-        q = as_numpy(_run_chunk(*static, engine, jnp.asarray(pad)))
+        q = as_numpy(run_chunk(*static, engine, jnp.asarray(pad)))
         for k, v in q.items():
             if k not in values:
                 values[k] = np.full(n, np.nan)

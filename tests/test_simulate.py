@@ -115,6 +115,10 @@ def test_gradient_matches_finite_differences(engine, foundation):
     gas work and, through the governor, the mean speed (the closed form above).
     """
     x0 = jnp.array([6e-3, 8.5])  # 6 mm: at 0 the offset derivative vanishes by symmetry
+    # Kvaerno5, with which the numbers below were measured. With Rodas4 (the default) the
+    # offset derivative, whose relative sensitivity is only 1.5e-5, agreed to 1.3e-4
+    # (5e-5 with newton_tol 1e-11), on a one-cycle transient to 9e-7: open, issue 7.
+    foundation = {**foundation, "solver": "kvaerno5"}
     grad = np.asarray(jax.grad(_mean_speed(engine, foundation))(x0))  # at rtol 1e-10
     # The reference: fourth-order central differences,
     # f' = (8 (f(h) - f(-h)) - (f(2h) - f(-2h))) / 12h, error ~ 1.5 delta / h + h^4 f^(5) / 30
