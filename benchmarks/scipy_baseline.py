@@ -164,7 +164,27 @@ def run_jaxengine(
 ) -> dict:
     """One tolerance: a first call (compile + run) and, with warm, a timed second call
     (without, wall_s is the first call's: used for the reference)."""
-    out, first = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps, solver)
+    try:
+        out, first = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps, solver)
+    except eqx.EquinoxRuntimeError as exc:  # e.g. Kvaerno5's Newton hitting a NaN at 1e-3
+        message = next(  # the reason, not equinox's "stack outside of JIT" preamble
+            (ln for ln in str(exc).splitlines() if "non-finite" in ln or "Error:" in ln),
+            type(exc).__name__,
+        )
+        return {
+            "solver": f"jaxengine {solver}",
+            "rtol": rtol,
+            "atol": rtol,
+            "friction_J": float("nan"),
+            "wall_s": float("nan"),
+            "first_call_s": None,
+            "accepted_steps": 0,
+            "rejected_steps": 0,
+            "nfev": None,
+            "njev": None,
+            "ok": False,
+            "message": message,
+        }
     wall = first
     if warm:
         out, wall = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps, solver)
