@@ -89,7 +89,8 @@ def _run_chunk(names: tuple, options: tuple, engine, designs):
 def _runner(devices):
     """The chunk function for these devices: on several, the designs are placed split
     along the batch axis across them (`NamedSharding`) and XLA partitions the vmapped
-    program; results do not depend on the split."""
+    program; results agree with one device's to the solver's roundoff (not bitwise:
+    tests/test_sharding.py)."""
     if len(devices) <= 1:
         return _run_chunk
     sharding = jax.sharding.NamedSharding(
@@ -156,8 +157,8 @@ def sweep(
         max_chunks: stop after this many chunks in this call (an interruption).
         progress: show a tqdm progress bar on stderr.
         devices: the devices to split each chunk across (default: all local devices;
-            the chunk is rounded up to a multiple of their number). Results do not
-            depend on it.
+            the chunk is rounded up to a multiple of their number). Results agree
+            across device counts to the solver's roundoff (see `_runner`).
 
     Returns:
         The sweep as `load_sweep` gives it.
