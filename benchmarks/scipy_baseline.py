@@ -329,22 +329,10 @@ def _perturbations(values):
 
 def gradient(engine, y0, je_rtol, span, method, scipy_rtol) -> dict:
     values = {p: jnp.asarray(je.get_param(engine, p), dtype=jnp.float64) for p in GRADIENT_PARAMS}
-    span_jax = None if span is None else span
 
     def friction_of(x):
         eng = je.with_params(engine, **x)
-        model, layout = S.setup(eng, MECHANISM, DRIVE)
-        y1, _, _, _ = _integrate(
-            eng,
-            model,
-            layout,
-            y0,
-            je_rtol,
-            span_jax,
-            LADDER_MAX_STEPS,
-            diffrax.RecursiveCheckpointAdjoint(),
-        )
-        return total_friction(layout, y1)
+        return jaxengine_solve(eng, y0, je_rtol, span, LADDER_MAX_STEPS)[0]
 
     grad = jax.jit(jax.grad(friction_of))
     _, ad_first = _timed(grad, values)

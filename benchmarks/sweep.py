@@ -40,18 +40,18 @@ import jaxengine as je
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from scipy_baseline import machine  # noqa: E402
 
+from optim.sweep import latin_hypercube  # noqa: E402
+
 NAMES = ("crank_offset", "skirt_clearance", "bearing_clearance", "ring_tension")
 SIZES = (1, 8, 64, 256)
 
 
 def designs(engine: je.Engine, n: int, seed: int = 0) -> np.ndarray:
     """n designs [SI] of a Latin hypercube (rows: NAMES)."""
-    base = np.array([float(je.get_param(engine, p)) for p in NAMES])
-    lo = np.array([base[0] - 3e-3, *(0.8 * base[1:])])
-    hi = np.array([base[0] + 3e-3, *(1.25 * base[1:])])
-    rng = np.random.default_rng(seed)
-    cells = np.stack([rng.permutation(n) for _ in NAMES], axis=1)
-    return lo + (cells + rng.uniform(size=(n, len(NAMES)))) / n * (hi - lo)
+    base = {p: float(je.get_param(engine, p)) for p in NAMES}
+    bounds = {p: (0.8 * v, 1.25 * v) for p, v in base.items()}
+    bounds["crank_offset"] = (base["crank_offset"] - 3e-3, base["crank_offset"] + 3e-3)
+    return latin_hypercube(engine, bounds, n, seed)
 
 
 def single(engine: je.Engine, periodic: bool):

@@ -9,7 +9,8 @@ and with ten times as many.
 4 optimiser steps and Latin hypercubes of 1x and 4x the optimiser's simulations: a few
 minutes on two cores; only ring tension and crank offset then act on the friction (skirt
 and bearing clearances are inert and their constraints skipped). Without it the coupled
-tribo-dynamic model is used (about 1-2 minutes a simulation on two cores: hours).
+tribo-dynamic model is used (three transient cycles, ~6 s a simulation with Rodas4 on
+two cores; its gradients cost more and the full run has not been timed yet).
 Writes DIR/history.csv, DIR/optimum.toml, DIR/doe_*x/sweep.npz, DIR/comparison.json and
 figures (optimise_history.png, design_trajectory.png).
 """

@@ -88,8 +88,6 @@ def _lower_triangular(rows, shape):
 # Stage i's argument is y0 + _STAGE_ARGUMENT[i] @ k; stage 6's is stage 5's plus k5.
 _STAGE_ARGUMENT = _lower_triangular(A + (A[4] + (1.0,),), (6, 6))
 _COUPLING = _lower_triangular(C, (6, 6))
-_NODES = np.asarray(C_NODES)
-_D = np.asarray(D_FT)
 _DENSE = _lower_triangular(H, (2, 6))
 
 
@@ -168,7 +166,7 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
         lu = jsl.lu_factor(jnp.eye(y0.size, dtype=y0.dtype) / (h * GAMMA) - jac)
 
         argument, coupling = jnp.asarray(_STAGE_ARGUMENT), jnp.asarray(_COUPLING)
-        nodes, d = jnp.asarray(_NODES), jnp.asarray(_D)
+        nodes, d = jnp.asarray(C_NODES), jnp.asarray(D_FT)
 
         def stage(i, ks):
             """Stage i >= 1 (0-based) from the earlier stages' k (later rows still zero)."""
@@ -176,7 +174,7 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
             rhs = f_i + (d[i] * h) * f_t + (coupling[i] @ ks) / h
             return ks.at[i].set(jsl.lu_solve(lu, rhs))
 
-        ks = jnp.zeros((6, y0.size), y0.dtype).at[0].set(jsl.lu_solve(lu, f0 + (_D[0] * h) * f_t))
+        ks = jnp.zeros((6, y0.size), y0.dtype).at[0].set(jsl.lu_solve(lu, f0 + (D_FT[0] * h) * f_t))
         # one traced vector field for stages 2-6 (compile time), not five
         ks = jax.lax.fori_loop(1, 6, stage, ks)
         y1 = y0 + _STAGE_ARGUMENT[5] @ ks + ks[5]

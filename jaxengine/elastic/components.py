@@ -266,7 +266,6 @@ def crankshaft(geometry: CrankshaftGeometry, rotary_inertia: bool = True) -> FEC
     )
     flywheel = mesh.chain(bearing3, jnp.stack([0.0, 0.0, g.flywheel_position]), n, along_z, journal)
 
-    no_offset = jnp.zeros(3)
     zero_inertia = jnp.zeros((3, 3))  # counterweights as point masses: their own inertia
     # is small beside the webs' and does not change the interface behaviour much
     flywheel_inertia = jnp.diag(
@@ -279,12 +278,10 @@ def crankshaft(geometry: CrankshaftGeometry, rotary_inertia: bool = True) -> FEC
         (weight2, g.counterweight_mass, zero_inertia),
         (flywheel, g.flywheel_mass, flywheel_inertia),
     ]
-    point_matrices = [beam.point_mass_matrix(m, i, no_offset) for _, m, i in lumped]
     return _component(
         mesh,
         g.material,
         lumped,
-        point_matrices,
         rotary_inertia,
         (bearing1, bearing2, bearing3, pin_centre, flywheel),
         ("bearing1", "bearing2", "bearing3", "crankpin", "flywheel"),
@@ -319,21 +316,21 @@ def conrod(geometry: ConrodGeometry, rotary_inertia: bool = True) -> FEComponent
         (big_end, g.big_end_mass, jnp.diag(g.big_end_inertia)),
         (small_end, g.small_end_mass, jnp.diag(g.small_end_inertia)),
     ]
-    point_matrices = [beam.point_mass_matrix(m, i, jnp.zeros(3)) for _, m, i in lumped]
     return _component(
         mesh,
         g.material,
         lumped,
-        point_matrices,
         rotary_inertia,
         (big_end, small_end),
         ("big_end", "small_end"),
     )
 
 
-def _component(mesh, material, lumped, point_matrices, rotary_inertia, interface, names):
-    """Assemble a mesh with its lumped (node, mass, inertia) items into an FEComponent
-    with the given interface nodes, and its rigid mass properties from the geometry."""
+def _component(mesh, material, lumped, rotary_inertia, interface, names):
+    """Assemble a mesh with its lumped (node, mass, inertia) items, each centred on its
+    node, into an FEComponent with the given interface nodes, and its rigid mass
+    properties from the geometry."""
+    point_matrices = [beam.point_mass_matrix(m, i, jnp.zeros(3)) for _, m, i in lumped]
     nodes, orientations, sections, k, m = mesh.assemble(
         material, [p for p, _, _ in lumped], point_matrices, rotary_inertia
     )
