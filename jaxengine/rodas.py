@@ -14,7 +14,10 @@ solution, L-stable and stiffly accurate, with a stiffly accurate order-3 dense o
 For y' = f(t, y), step h, E = I/(h gamma) - J with J = df/dy and f_t = df/dt at (t0, y0):
 
     E k_i = f(t0 + c_i h, y0 + sum_j a_ij k_j) + d_i h f_t + sum_j (C_ij / h) k_j,
-    y6 = y5 + k5,   y1 = y6 + k6,   error estimate k6.
+    y6 = y5 + k5,   y1 = y6 + k6,   error estimate k6,
+
+solved multiplied through by h gamma, (I - h gamma J) k_i = h gamma (...), so that no
+term divides by h.
 
 Order and dense output are checked against closed forms in tests/test_rodas.py.
 """
@@ -101,7 +104,10 @@ class RodasInterpolation(diffrax.AbstractLocalInterpolation):
     q: jax.Array  # (2, ...) the dense-output combinations q1, q2 of the stages
 
     def _at(self, t):
-        theta = (t - self.t0) / (self.t1 - self.t0)
+        # a zero-length step (a finished member of a vmapped batch) must stay finite:
+        # its NaN would reach the batch's cotangents through the masked branch
+        span = self.t1 - self.t0
+        theta = (t - self.t0) / jnp.where(span == 0, 1.0, span)
         return (1 - theta) * self.y0 + theta * (
             self.y1 + (1 - theta) * (self.q[0] + theta * self.q[1])
         )
@@ -163,7 +169,12 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
 
         h = t1 - t0
         f0, jac, f_t = self._linearise(field, t0, y0)
-        lu = jsl.lu_factor(jnp.eye(y0.size, dtype=y0.dtype) / (h * GAMMA) - jac)
+        # (I - h gamma J) k_i = h gamma (f_i + d_i h f_t) + gamma sum_j c_ij k_j: the stage
+        # equations times h gamma, so nothing divides by h. A zero-length step (what a
+        # finished member of a vmapped batch takes) then gives k = 0, y1 = y0, finite
+        # derivatives, instead of inf/NaN that would leak into the batch's cotangents.
+        hg = h * GAMMA
+        lu = jsl.lu_factor(jnp.eye(y0.size, dtype=y0.dtype) - hg * jac)
 
         argument, coupling = jnp.asarray(_STAGE_ARGUMENT), jnp.asarray(_COUPLING)
         nodes, d = jnp.asarray(C_NODES), jnp.asarray(D_FT)
@@ -171,10 +182,11 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
         def stage(i, ks):
             """Stage i >= 1 (0-based) from the earlier stages' k (later rows still zero)."""
             f_i = field(t0 + nodes[i] * h, y0 + argument[i] @ ks)
-            rhs = f_i + (d[i] * h) * f_t + (coupling[i] @ ks) / h
+            rhs = hg * (f_i + (d[i] * h) * f_t) + GAMMA * (coupling[i] @ ks)
             return ks.at[i].set(jsl.lu_solve(lu, rhs))
 
-        ks = jnp.zeros((6, y0.size), y0.dtype).at[0].set(jsl.lu_solve(lu, f0 + (D_FT[0] * h) * f_t))
+        k0 = jsl.lu_solve(lu, hg * (f0 + (D_FT[0] * h) * f_t))
+        ks = jnp.zeros((6, y0.size), y0.dtype).at[0].set(k0)
         # one traced vector field for stages 2-6 (compile time), not five
         ks = jax.lax.fori_loop(1, 6, stage, ks)
         y1 = y0 + _STAGE_ARGUMENT[5] @ ks + ks[5]

@@ -86,6 +86,15 @@ class Spec:
             names.append("slap")
         return names
 
+    def quantity_keys(self) -> tuple[str, ...]:
+        """The `problem.quantities` names that the objective and constraints read."""
+        prefix = "loss_" if self.measure == "energy" else "fmep_"
+        keys = [prefix + k for k in self.objective]
+        keys += [f"film_ratio_{c}" for c in self.film_limits]
+        keys += [f"asperity_{c}" for c in self.asperity_limits]
+        keys += ["slap_energy"] if self.slap else []
+        return tuple(keys)
+
     def skipped(self, available) -> list[str]:
         """Constraints asked for that the model cannot evaluate (no such channel)."""
         want = [f"film_{c}" for c in self.film_limits]

@@ -203,7 +203,8 @@ def optimise(
     adam = optax.adam(learning_rate)
 
     def evaluate(u):
-        q, jac, ok = pipeline.jacobian(pipeline.full(variables.names, variables.from_u(u)))
+        p = pipeline.full(variables.names, variables.from_u(u))
+        q, jac, ok = pipeline.jacobian(p, keys=spec.quantity_keys())
         return q, {k: v[..., cols] * width for k, v in jac.items()}, bool(np.all(ok))
 
     state_path = None if out is None else out / "state.npz"
@@ -249,10 +250,11 @@ def optimise(
         pending = None
         f, g, gnames = (np.asarray(a) if not isinstance(a, list) else a for a in scalar_parts(q))
         df_dq, dg_dq = grad_parts(q)
-        df = sum(np.tensordot(np.asarray(df_dq[n]), dq[n], axes=np.ndim(q[n])) for n in q)
+        # chain rule over the differentiated quantities (the others do not enter f or g)
+        df = sum(np.tensordot(np.asarray(df_dq[n]), dq[n], axes=np.ndim(q[n])) for n in dq)
         dg = sum(
             np.tensordot(np.asarray(dg_dq[n]), dq[n], axes=np.ndim(q[n])).reshape(len(g), -1)
-            for n in q
+            for n in dq
         )
         dg = np.asarray(dg).reshape(len(g), len(cols))
         psi, shifted = _psi_grad(g, lam, mu)

@@ -23,17 +23,19 @@ def design_vector(engine: je.Engine) -> np.ndarray:
     return np.array([float(je.get_param(engine, n)) for n in je.DESIGN_PARAMS])
 
 
-def _quantities(p, engine, options, points):
+def _quantities(p, engine, options, points, keys=None):
+    """(the quantities named `keys` (all when None), (all quantities, ok))."""
     values = dict(zip(je.DESIGN_PARAMS, p, strict=True))
     q = point_quantities(engine, values, dict(options), points)
     ok = q.pop("ok")
-    return q, (q, ok)
+    wanted = q if keys is None else {k: q[k] for k in keys if k in q}
+    return wanted, (q, ok)
 
 
-# Module-level programs (engine and points are arguments, names and options static) so
+# Module-level programs (engine and points are arguments, options and keys static) so
 # every Pipeline of the same model shares one compilation per process.
 _values = jax.jit(lambda p, e, o, pts: _quantities(p, e, o, pts)[1], static_argnums=2)
-_jacobian = jax.jit(jax.jacrev(_quantities, has_aux=True), static_argnums=2)
+_jacobian = jax.jit(jax.jacrev(_quantities, has_aux=True), static_argnums=(2, 4))
 
 
 class Pipeline:
@@ -69,17 +71,23 @@ class Pipeline:
         q, ok = _values(p, self.engine, self._static, self.points)
         return as_numpy(q), np.asarray(ok)
 
-    def jacobian(self, p):
+    def jacobian(self, p, keys=None):
         """(quantities, d quantity / d p with a trailing axis over `je.DESIGN_PARAMS`, ok).
 
-        The last result is kept: asking again at the same `p` (the sensitivity table after
-        a gradient check, say) costs nothing and counts no evaluation."""
-        key = np.asarray(p, dtype=np.float64).tobytes()
+        Args:
+            keys: the quantities to differentiate (None: all). Reverse mode costs one
+                backward pass per differentiated quantity, so the optimiser asks only
+                for what its objective and constraints read.
+
+        The last result is kept: asking again at the same `p` and `keys` (the sensitivity
+        table after a gradient check, say) costs nothing and counts no evaluation."""
+        keys = None if keys is None else tuple(sorted(keys))
+        key = (np.asarray(p, dtype=np.float64).tobytes(), keys)
         if self._last is not None and self._last[0] == key:
             return self._last[1]
         self.evaluations += 1
         p = jnp.asarray(p, dtype=jnp.float64)
-        jac, (q, ok) = _jacobian(p, self.engine, self._static, self.points)
+        jac, (q, ok) = _jacobian(p, self.engine, self._static, self.points, keys)
         out = as_numpy(q), as_numpy(jac), np.asarray(ok)
         self._last = (key, out)
         return out

@@ -47,9 +47,14 @@ MODELS: dict[str, dict] = {
 
 FRICTION_KEYS = CONJUNCTIONS + ("total",)
 
-SLAP_FILM_RATIO = 3.0
-"""Skirt film ratio h/sigma below which the skirt film counts as closed (mixed regime,
-asperities in contact) for the slap energy."""
+SLAP_CLOSED_FRACTION = 0.5
+"""A skirt side counts as closed for the slap energy when its film is below this fraction
+of the radial skirt clearance (the piston more than half way across to that side).
+Not a film-ratio (asperity-contact) threshold: the E6's skirt keeps h/sigma > 17, so
+contact never happens and an energy gated on it would be ~1e-21 J, all noise."""
+
+SLAP_CLOSED_WIDTH = 0.05
+"""Width of the smooth closed-side indicator, as a fraction of the radial clearance."""
 
 
 def simulate_design(engine: je.Engine, options: dict | None = None) -> je.Result:
@@ -169,7 +174,8 @@ def quantities(result: je.Result, engine: je.Engine) -> dict[str, jax.Array]:
     bearing1..3); `asperity_<c>` the cycle peak of the asperity load [N] (ring, skirt
     sides); `slap_energy` [J]: the peak kinetic energy 0.5 m v^2 of the piston's lateral
     closing speed v (squeeze velocity of a closing skirt side) weighted by a smooth
-    indicator that the film there is closed (h/sigma below `SLAP_FILM_RATIO`); and `ok`.
+    indicator that the side there is closed (film below `SLAP_CLOSED_FRACTION` of the
+    radial clearance, smoothed over `SLAP_CLOSED_WIDTH` of it); and `ok`.
     """
     ch, losses = result.channels, result.losses
     volume = displacement_volume(engine.geometry)
@@ -189,7 +195,10 @@ def quantities(result: je.Result, engine: je.Engine) -> dict[str, jax.Array]:
             out[f"film_ratio_skirt_{side}"] = jnp.min(lam)
             out[f"asperity_skirt_{side}"] = jnp.max(ch[f"skirt_{side}_asperity_load"])
             closing = jnp.maximum(-ch[f"skirt_{side}_squeeze_velocity"], 0.0)
-            closed = jax.nn.sigmoid(2.0 * (SLAP_FILM_RATIO - lam))
+            clearance = engine.skirt.clearance
+            closed = jax.nn.sigmoid(
+                (SLAP_CLOSED_FRACTION * clearance - ch[film]) / (SLAP_CLOSED_WIDTH * clearance)
+            )
             mass = engine.masses.piston + engine.masses.pin
             slap.append(jnp.max(0.5 * mass * closing**2 * closed))
     if slap:

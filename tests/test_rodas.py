@@ -118,3 +118,19 @@ def test_derivative_through_adaptive_solve_matches_finite_differences(mode):
     h = 1e-5
     fd = (endpoint(lam + h) - endpoint(lam - h)) / (2 * h)
     assert abs(float(derivative) / float(fd) - 1) < 1e-6
+
+
+def test_vmapped_gradient_with_members_of_different_step_counts_is_finite():
+    """Under vmap the members that finish first keep taking zero-length steps (masked);
+    those must stay finite or their NaN reaches the batch's cotangents (0 * inf)."""
+    ts = jnp.linspace(0.0, 2.0, 9)
+
+    def loss(lam):
+        ys = _solve(_prothero_robinson, jnp.array([1.0]), 2.0, rtol=1e-8, ts=ts, args=lam).ys
+        return jnp.sum(ys[:, 0] ** 2)
+
+    lams = jnp.array([-1.0, -1e3])  # very different stiffness: different step counts
+    batched = jax.vmap(jax.grad(loss))(lams)
+    single = jnp.stack([jax.grad(loss)(lam) for lam in lams])
+    assert np.all(np.isfinite(np.asarray(batched)))
+    np.testing.assert_allclose(batched, single, rtol=1e-10)

@@ -40,7 +40,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from .. import params
 from .contact import asperity_area, asperity_load, conjunction_friction
@@ -214,9 +213,44 @@ def _squeeze_scalar(eta, speed, h, target, radius, circ, max_speed, damping):
     load_scale = jnp.abs(target) + sliding_load + squeeze_damping * 1e-3 + 1e-30
     guess = jnp.clip(-(target - sliding_load) / squeeze_damping, -10.0 * max_speed, max_speed)
     args = (eta, speed, h, target, radius, circ, max_speed, damping, load_scale)
-    solver = optx.Newton(rtol=1e-12, atol=1e-14)
-    sol = optx.root_find(_squeeze_residual, solver, guess, args=args, max_steps=64, throw=False)
-    return sol.value
+    return _newton_root(guess, args)
+
+
+_NEWTON_RTOL, _NEWTON_ATOL, _NEWTON_MAX_STEPS = 1e-12, 1e-14, 64
+
+
+@jax.custom_jvp
+def _newton_root(guess, args):
+    """The root of `_squeeze_residual(., args)` by Newton from `guess` (scalar), stopped
+    when the step is below rtol |x| + atol or after 64 steps. Differentiated implicitly
+    (`_newton_root_jvp`), never through the iterations."""
+
+    def step(x):
+        r, slope = jax.value_and_grad(_squeeze_residual)(x, args)
+        return x - r / slope
+
+    def not_done(state):
+        k, x, dx = state
+        return (k < _NEWTON_MAX_STEPS) & (jnp.abs(dx) > _NEWTON_RTOL * jnp.abs(x) + _NEWTON_ATOL)
+
+    def body(state):
+        k, x, _ = state
+        x_new = step(x)
+        return k + 1, x_new, x_new - x
+
+    _, x, _ = jax.lax.while_loop(not_done, body, (0, guess, jnp.asarray(jnp.inf, guess.dtype)))
+    return x
+
+
+@_newton_root.defjvp
+def _newton_root_jvp(primals, tangents):
+    """Implicit function theorem: r(x(a), a) = 0 gives dx = -(dr/da . da) / (dr/dx)."""
+    guess, args = primals
+    _, dargs = tangents
+    x = _newton_root(guess, args)
+    slope = jax.grad(_squeeze_residual)(x, args)
+    _, r_dot = jax.jvp(lambda a: _squeeze_residual(x, a), (args,), (dargs,))
+    return x, -r_dot / slope
 
 
 def ring_squeeze_velocity(
@@ -233,7 +267,7 @@ def ring_squeeze_velocity(
     """Squeeze velocity dh_m/dt [m/s] at which the film carries `required_hydro_load`.
 
     Solves W_hydro(dh_m/dt) - T(dh_m/dt) = required_hydro_load by Newton
-    (`optimistix.root_find`, implicit differentiation in both modes), where W_hydro is
+    (`_newton_root`: a while loop, differentiated implicitly in both modes), where W_hydro is
     `ring_hydro_load` (positive, decreasing in dh_m/dt, -> 0 as dh_m/dt -> +inf) and
 
         T = k w softplus((dh_m/dt - v_max) / w),   w = v_max / 20,

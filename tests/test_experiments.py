@@ -1,0 +1,56 @@
+"""The experiments' `--quick` modes (ring-only model), end to end: each runs, writes what
+its docstring lists, and its checks hold. Slow (a few minutes each on 2 cores)."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def _script(name):
+    spec = importlib.util.spec_from_file_location(name, _EXPERIMENTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_offset_study_quick_optima_match_the_sweep(tmp_path):
+    assert _script("offset_study").main(["--quick", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "offset_study.json").read_text())
+    for name in report["figures"]:
+        assert (tmp_path / name).stat().st_size > 10_000
+    for row in report["operating_points"]:
+        assert row["all_ok"] and row["converged"], row
+        assert row["agree_within_grid_step"], row
+        # the optimum is no worse than the best swept design (up to solver noise)
+        assert row["gradient_optimum_loss_J"] <= row["sweep_optimum_loss_J"] * (1 + 1e-5), row
+        # jax.grad at zero offset against central differences of the sweep (coarse grid)
+        assert row["slope_at_zero_J_per_mm"] == pytest.approx(
+            row["slope_at_zero_fd_J_per_mm"], rel=0.2
+        ), row
+    # resuming a finished run recomputes nothing and gives the same report
+    assert _script("offset_study").main(["--quick", "--out", str(tmp_path), "--resume"]) == 0
+    again = json.loads((tmp_path / "offset_study.json").read_text())
+    assert again["operating_points"] == report["operating_points"]
+
+
+@pytest.mark.slow
+def test_sensitivity_map_quick(tmp_path):
+    module = _script("sensitivity_map")
+    assert module.main(["--quick", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "sensitivity_map.json").read_text())
+    S = np.array(report["S"])
+    assert S.shape == (2, 2, len(module.COLUMNS))
+    assert np.all(np.isfinite(S))
+    columns = report["columns"]
+    # the ring-only model: ring tension raises the loss; the skirt's and bearings'
+    # parameters do not act at all
+    assert np.all(S[..., columns.index("ring_tension")] > 0)
+    assert np.all(S[..., columns.index("skirt_clearance")] == 0)
+    for name in report["figures"]:
+        assert (tmp_path / name).stat().st_size > 10_000
