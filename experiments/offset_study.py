@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from matplotlib.figure import Figure
 
 import jaxengine as je
 from optim.problem import MODELS, RING_ONLY, default_bounds, simulate_design
+from optim.records import add_wall_time, reset_wall_times, write_json
 from optim.sweep import grid, sweep
 
 LOSSES = ("skirt_thrust", "skirt_antithrust", "ring", "bearing1", "bearing2", "bearing3")
@@ -64,21 +64,6 @@ def _settings(quick: bool) -> dict:
         pin_mm=2.0,
         chunk=17,
     )
-
-
-def _write_json(path: Path, data) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
-
-
-def _add_time(out: Path, part: str, seconds: float) -> dict:
-    """Add `seconds` to `part` in out/timings.json (wall times summed over resumed runs)."""
-    path = out / "timings.json"
-    times = json.loads(path.read_text()) if path.is_file() else {}
-    times[part] = times.get(part, 0.0) + seconds
-    _write_json(path, times)
-    return times
 
 
 def slope_program(options: dict):
@@ -157,7 +142,7 @@ def gradient_optimum(engine, options, points, lo, hi, step0, tol, out: Path, res
         t = time.perf_counter()
         value, slope, ok = (np.asarray(v) for v in program(engine, jnp.asarray(x), speeds, loads))
         xs.append(x), values.append(value), slopes.append(slope), oks.append(ok.astype(float))
-        _write_json(
+        write_json(
             path,
             {
                 "x": [v.tolist() for v in xs],
@@ -204,6 +189,8 @@ def main(argv=None) -> int:
     options = cfg["options"]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if not args.resume:
+        reset_wall_times(out)
     engine = je.presets.ricardo_e6()
     t_start = time.perf_counter()
 
@@ -227,7 +214,7 @@ def main(argv=None) -> int:
         resume=args.resume,
         progress=True,
     )
-    _add_time(out, "crank_sweep_s", time.perf_counter() - t)
+    add_wall_time(out, "crank_sweep_s", time.perf_counter() - t)
     points = designs[::n_x, :2]
 
     pin_lo, pin_hi = -cfg["pin_mm"] * 1e-3, cfg["pin_mm"] * 1e-3
@@ -244,11 +231,11 @@ def main(argv=None) -> int:
         resume=args.resume,
         progress=True,
     )
-    _add_time(out, "pin_sweep_s", time.perf_counter() - t)
+    add_wall_time(out, "pin_sweep_s", time.perf_counter() - t)
 
     t = time.perf_counter()
     opt = gradient_optimum(engine, options, points, lo, hi, step, 0.01 * step, out, args.resume)
-    _add_time(out, "gradient_optimum_s", time.perf_counter() - t)
+    add_wall_time(out, "gradient_optimum_s", time.perf_counter() - t)
 
     curves = _curves(crank, points, n_x)
     rows = []
@@ -295,10 +282,10 @@ def main(argv=None) -> int:
         operating_points=rows,
         pin_offset_mm=(1e3 * pin["designs"][:, 0]).tolist(),
         pin_sweep={k: np.asarray(pin[k]).tolist() for k in pin if k.startswith(("loss_", "slap"))},
-        wall_s=_add_time(out, "total_s", time.perf_counter() - t_start),
+        wall_s=add_wall_time(out, "total_s", time.perf_counter() - t_start),
         figures=figures,
     )
-    _write_json(out / "offset_study.json", report)
+    write_json(out / "offset_study.json", report)
     print(f"wrote {out / 'offset_study.json'} ({report['wall_s']['total_s']:.0f} s in all)")
     return 0
 

@@ -25,6 +25,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 import jaxengine as je
 from optim import objectives as obj
@@ -32,6 +34,7 @@ from optim import plots
 from optim.optimise import Variables, optimise
 from optim.pipeline import Pipeline
 from optim.problem import MODELS, RING_ONLY, quantities, simulate_design
+from optim.records import add_wall_time, reset_wall_times, write_json
 from optim.sweep import latin_hypercube, sweep
 
 NAMES = ["crank_offset", "skirt_clearance", "bearing_clearance", "ring_tension"]
@@ -68,9 +71,11 @@ def main(argv=None) -> int:
     factors = (1, 4) if args.quick else (1, 10)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if not args.resume:
+        reset_wall_times(out)
     engine = je.presets.ricardo_e6()
 
-    t_start = t = time.perf_counter()
+    t = time.perf_counter()
     base = quantities(simulate_design(engine, options), engine)
     print(f"baseline: total friction {float(base['loss_total']):.5g} J/cycle")
     film = {"ring": 0.8 * float(base["film_ratio_ring"])}
@@ -78,6 +83,12 @@ def main(argv=None) -> int:
         if f"film_ratio_bearing{i}" in base:
             film[f"bearing{i}"] = min(3.0, 0.9 * float(base[f"film_ratio_bearing{i}"]))
     spec = obj.Spec(film_limits=film, asperity_limits={"ring": 1.2 * float(base["asperity_ring"])})
+    # the optimiser sets the slap limit from its own first simulation (the baseline);
+    # the checks below use the same limit, from `base`
+    checked = spec.with_baseline(base)
+    add_wall_time(out, "baseline_s", time.perf_counter() - t)
+
+    t = time.perf_counter()
     pipe = Pipeline(engine, options)
     res = optimise(
         engine,
@@ -90,17 +101,19 @@ def main(argv=None) -> int:
         resume=args.resume,
         pipeline=pipe,
     )
-    t_opt = time.perf_counter() - t
+    times = add_wall_time(out, "optimiser_s", time.perf_counter() - t)
     plots.history_figures(res.history, out)
     best = je.with_params(engine, **res.x)
     je.dump(best, out / "optimum.toml")
-    result = simulate_design(best, options)  # the optimiser's model and program
+    t = time.perf_counter()
+    result = simulate_design(best, options)  # the optimiser's model, a fresh simulation
     if not bool(result.ok):
         raise je.SimulationError("the optimum's check simulation failed")
     check = quantities(result, best)
-    g = {k: float(v) for k, v in obj.constraints(check, spec).items()}
+    add_wall_time(out, "optimum_check_s", time.perf_counter() - t)
+    g = {k: float(v) for k, v in obj.constraints(check, checked).items()}
     print(
-        f"optimum ({res.steps} steps = simulations with gradients, {t_opt:.0f} s): "
+        f"optimum ({res.steps} steps = simulations with gradients, {times['optimiser_s']:.0f} s): "
         f"{float(check['loss_total']):.5g} J/cycle; constraints {g}; skipped {res.skipped}"
     )
 
@@ -108,27 +121,46 @@ def main(argv=None) -> int:
     box = dict(zip(NAMES, zip(variables.lo, variables.hi, strict=True), strict=True))
     gradient_check = None
     if not args.quick:
-        gradient_check = check_gradient(pipe, spec.quantity_keys(), variables)
+        path = out / "gradient_check.json"
+        if args.resume and path.is_file():
+            gradient_check = json.loads(path.read_text())
+        else:
+            t = time.perf_counter()
+            gradient_check = check_gradient(pipe, spec.quantity_keys(), variables)
+            write_json(path, gradient_check)
+            add_wall_time(out, "gradient_check_s", time.perf_counter() - t)
+    per_conjunction = {
+        k[len("loss_") :]: dict(
+            baseline_J=float(base[k]),
+            optimum_J=float(check[k]),
+            change_pct=100.0 * (float(check[k]) / float(base[k]) - 1.0),
+        )
+        for k in base
+        if k.startswith("loss_")
+    }
     report = {
-        "mode": "quick (ring-only model)" if args.quick else "full (coupled model)",
+        "mode": "quick (ring-only model)" if args.quick else "full (coupled model, periodic)",
+        "command": "python experiments/optimise_e6.py" + (" --quick" if args.quick else ""),
         "options": {k: repr(v) for k, v in options.items()},
         "variables": NAMES,
         "box_si": {k: list(v) for k, v in box.items()},
         "film_limits": film,
         "asperity_limits": dict(spec.asperity_limits),
+        "slap_limit_J": checked.slap_limit,
         "baseline_J": float(base["loss_total"]),
         "optimum_J": float(check["loss_total"]),
         "optimum": res.x,
         "optimum_constraints": g,
+        "optimum_feasible": bool(all(v <= 0 for v in g.values())),
+        "per_conjunction": per_conjunction,
         "optimiser_simulations": res.steps,
-        "optimiser_steps": res.steps,
         "optimiser_feasible": res.feasible,
         "optimiser_converged": res.converged,
-        "optimiser_wall_s": t_opt,
         "skipped_constraints": res.skipped,
         "baseline_gradient_check": gradient_check,
     }
     chunk = max(1, res.steps)  # one compiled chunk size for every DOE
+    doe = {}
     for factor in factors:
         n = max(1, res.steps * factor)  # a step is one simulation (with gradients)
         designs = latin_hypercube(engine, box, n, seed=factor)
@@ -143,16 +175,49 @@ def main(argv=None) -> int:
             resume=args.resume,
             progress=True,
         )
-        wall = time.perf_counter() - t
+        times = add_wall_time(out, f"doe_{factor}x_s", time.perf_counter() - t)
         feasible = data["ok"].copy()
-        for v in obj.constraints(data, spec).values():
+        for v in obj.constraints(data, checked).values():
             feasible &= np.asarray(v) <= 0
-        best_doe = float(np.min(data["loss_total"][feasible])) if feasible.any() else None
-        report[f"doe_{factor}x"] = {"simulations": n, "best_feasible_J": best_doe, "wall_s": wall}
-        print(f"LHS with {n} simulations: best feasible {best_doe} J/cycle ({wall:.0f} s)")
-    report["wall_s"] = time.perf_counter() - t_start
-    (out / "comparison.json").write_text(json.dumps(report, indent=2))
+        doe[factor] = np.where(feasible, data["loss_total"], np.inf)
+        best_doe = float(np.min(doe[factor])) if feasible.any() else None
+        report[f"doe_{factor}x"] = {
+            "simulations": n,
+            "feasible": int(feasible.sum()),
+            "best_feasible_J": best_doe,
+            "best_design": None
+            if best_doe is None
+            else dict(zip(NAMES, designs[int(np.argmin(doe[factor]))].tolist(), strict=True)),
+        }
+        print(f"LHS with {n} simulations: best feasible {best_doe} J/cycle")
+    report["wall_s"] = times
+    report["figures"] = [draw_progress(res.history, doe, float(check["loss_total"]), out)]
+    write_json(out / "comparison.json", report)
     return 0
+
+
+def draw_progress(history, doe: dict, checked_optimum: float, out: Path) -> str:
+    """Best feasible total loss against simulations run: the optimiser (one simulation
+    with gradients a step) and each Latin hypercube (in its sampling order)."""
+    fig = Figure(figsize=(7.5, 4.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    steps = np.arange(1, len(history) + 1)
+    feasible = np.array([r["objective"] if r["feasible"] else np.inf for r in history])
+    ax.step(steps, np.minimum.accumulate(feasible), where="post", lw=2, label="gradient (optax)")
+    ax.plot(steps[-1], checked_optimum, "o", mfc="none", ms=9, label="optimum, fresh simulation")
+    for factor, values in doe.items():
+        n = np.arange(1, len(values) + 1)
+        ax.step(n, np.minimum.accumulate(values), where="post", label=f"Latin hypercube {factor}x")
+    ax.set_xscale("log")
+    ax.set(
+        xlabel="simulations",
+        ylabel="best feasible total friction [J/cycle]",
+        title="Constrained optimum against simulations run",
+    )
+    ax.legend(fontsize=8)
+    fig.savefig(out / "doe_vs_gradient.png", dpi=110)
+    return "doe_vs_gradient.png"
 
 
 if __name__ == "__main__":

@@ -54,3 +54,17 @@ def test_sensitivity_map_quick(tmp_path):
     assert np.all(S[..., columns.index("skirt_clearance")] == 0)
     for name in report["figures"]:
         assert (tmp_path / name).stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_optimise_e6_quick_beats_the_preset_and_the_same_size_doe(tmp_path):
+    assert _script("optimise_e6").main(["--quick", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "comparison.json").read_text())
+    assert report["optimum_feasible"], report["optimum_constraints"]
+    assert report["optimum_J"] < report["baseline_J"]
+    assert report["per_conjunction"]["ring"]["change_pct"] < 0
+    # a gradient step is one simulation: the 1x hypercube has as many
+    assert report["doe_1x"]["simulations"] == report["optimiser_simulations"]
+    assert report["optimum_J"] <= report["doe_1x"]["best_feasible_J"]
+    for name in ("history.csv", "optimum.toml", *report["figures"]):
+        assert (tmp_path / name).is_file()

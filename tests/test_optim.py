@@ -210,6 +210,25 @@ def test_gradients_and_sensitivity_match_central_differences(engine, tmp_path):
             ) + 1e-3 * abs(S[i, j])
 
 
+@pytest.mark.slow
+def test_duty_cycle_gradient_vmapped_over_speeds_matches_single_points(engine):
+    """The duty-cycle objective vmaps the operating points; its members step differently
+    (the faster engine takes more steps), which once gave wrong batched derivatives."""
+    rpm = 2 * np.pi / 60
+    points = np.array([[1200 * rpm, 40.0], [2400 * rpm, 40.0]])
+    batched = Pipeline(engine, ACCURATE, points)
+    _, jac, ok = batched.jacobian(batched.p0, keys=("loss_ring",))
+    assert np.all(ok)
+    columns = [je.DESIGN_PARAMS.index(n) for n in ("crank_offset", "ring_tension")]
+    for i, (speed, load) in enumerate(points):
+        single = Pipeline(je.with_params(engine, speed=speed, load_torque=load), ACCURATE)
+        p = np.array(single.p0)
+        _, one, _ = single.jacobian(p, keys=("loss_ring",))
+        np.testing.assert_allclose(
+            jac["loss_ring"][i, columns], one["loss_ring"][columns], rtol=1e-4
+        )
+
+
 # ---------------------------------------------------------------- optimisation
 
 
