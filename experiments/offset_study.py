@@ -179,6 +179,23 @@ def _curves(data, points, n_x):
     return out
 
 
+def _timed_sweep(engine, names, designs, chunk, out: Path, part: str, args, options) -> dict:
+    """`optim.sweep.sweep` into out/<part>_sweep (resumable), its wall time recorded."""
+    t = time.perf_counter()
+    data = sweep(
+        engine,
+        names,
+        designs,
+        options=options,
+        chunk=chunk,
+        out=out / f"{part}_sweep",
+        resume=args.resume,
+        progress=True,
+    )
+    add_wall_time(out, f"{part}_sweep_s", time.perf_counter() - t)
+    return data
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="ring-only model, 2 points (CI)")
@@ -203,35 +220,15 @@ def main(argv=None) -> int:
         "crank_offset": (lo, hi, n_x),
     }
     designs = grid(engine, ranges)
-    t = time.perf_counter()
-    crank = sweep(
-        engine,
-        list(ranges),
-        designs,
-        options=options,
-        chunk=cfg["chunk"],
-        out=out / "crank_sweep",
-        resume=args.resume,
-        progress=True,
-    )
-    add_wall_time(out, "crank_sweep_s", time.perf_counter() - t)
+    crank = _timed_sweep(engine, list(ranges), designs, cfg["chunk"], out, "crank", args, options)
     points = designs[::n_x, :2]
 
     pin_lo, pin_hi = -cfg["pin_mm"] * 1e-3, cfg["pin_mm"] * 1e-3
     base = je.with_params(engine, speed=BASE[0] * RPM, load_torque=BASE[1])
     pin_designs = grid(base, {"pin_offset": (pin_lo, pin_hi, cfg["pin_points"])})
-    t = time.perf_counter()
-    pin = sweep(
-        base,
-        ["pin_offset"],
-        pin_designs,
-        options=options,
-        chunk=cfg["pin_points"],
-        out=out / "pin_sweep",
-        resume=args.resume,
-        progress=True,
+    pin = _timed_sweep(
+        base, ["pin_offset"], pin_designs, cfg["pin_points"], out, "pin", args, options
     )
-    add_wall_time(out, "pin_sweep_s", time.perf_counter() - t)
 
     t = time.perf_counter()
     opt = gradient_optimum(engine, options, points, lo, hi, step, 0.01 * step, out, args.resume)

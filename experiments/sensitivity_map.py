@@ -22,9 +22,7 @@ DIR/sensitivity_ranking.png (the parameters ranked by their largest |S| over the
 from __future__ import annotations
 
 import argparse
-import io
 import json
-import os
 import time
 from pathlib import Path
 
@@ -36,6 +34,7 @@ from matplotlib.figure import Figure
 import jaxengine as je
 from optim.pipeline import Pipeline
 from optim.problem import MODELS, RING_ONLY, scale_of
+from optim.records import write_npz
 from optim.sensitivity import column_labels
 
 RPM = 2.0 * np.pi / 60.0  # rad/s per rpm
@@ -49,14 +48,6 @@ def _settings(quick: bool) -> dict:
         speeds_rpm=(1200.0, 1800.0, 2400.0),
         loads_nm=(20.0, 40.0, 60.0),
     )
-
-
-def _save_npz(path: Path, **arrays) -> None:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(buffer.getvalue())
-    os.replace(tmp, path)
 
 
 OPERATING = ("speed", "load_torque")
@@ -100,7 +91,7 @@ def compute(engine, options, speeds, loads, path: Path, resume: bool) -> dict:
         data["ok"][i] = ok
         data["done"][i] = True
         data["wall_s"][i] = time.perf_counter() - t
-        _save_npz(path, speeds=speeds, loads=loads, **data)
+        write_npz(path, speeds=speeds, loads=loads, **data)
         print(
             f"{speed / RPM:.0f} rpm: {data['wall_s'][i]:.0f} s, losses {q['loss_total']} J",
             flush=True,

@@ -38,6 +38,7 @@ from jaxengine.config import ConfigError
 from . import objectives as obj
 from .pipeline import Pipeline
 from .problem import check_bounds, check_names, default_bounds, scale_of
+from .records import write_bytes, write_npz
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,18 +102,6 @@ class OptimiseResult:
     history: list
     skipped: list
     evaluations: int
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def _npz_bytes(**arrays) -> bytes:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    return buffer.getvalue()
 
 
 def _csv_bytes(rows: list[dict]) -> bytes:
@@ -300,21 +289,19 @@ def optimise(
         history.append(row)
         if out is not None:
             leaves = jax.tree_util.tree_leaves(opt_state)
-            _atomic_write(out / "history.csv", _csv_bytes(history))
-            _atomic_write(
+            write_bytes(out / "history.csv", _csv_bytes(history))
+            write_npz(
                 state_path,
-                _npz_bytes(
-                    settings=np.array(settings),
-                    u=u,
-                    lam=lam,
-                    mu=np.array(mu),
-                    f0=np.array(f0),
-                    slap=np.array([] if spec.slap_limit is None else spec.slap_limit),
-                    prev_violation=np.array(prev_violation),
-                    history=np.array(json.dumps(history)),
-                    skipped=np.array(json.dumps(skipped)),
-                    **{f"adam_{i}": np.asarray(x) for i, x in enumerate(leaves)},
-                ),
+                settings=np.array(settings),
+                u=u,
+                lam=lam,
+                mu=np.array(mu),
+                f0=np.array(f0),
+                slap=np.array([] if spec.slap_limit is None else spec.slap_limit),
+                prev_violation=np.array(prev_violation),
+                history=np.array(json.dumps(history)),
+                skipped=np.array(json.dumps(skipped)),
+                **{f"adam_{i}": np.asarray(x) for i, x in enumerate(leaves)},
             )
         if progress is not None:
             progress(k + 1, steps, row)

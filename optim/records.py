@@ -1,19 +1,35 @@
-"""Small on-disk records for long runs: atomic JSON files and wall times summed over
-interrupted and resumed runs."""
+"""Small on-disk records for long runs: atomic JSON and npz files and wall times summed
+over interrupted and resumed runs."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 from pathlib import Path
 
+import numpy as np
 
-def write_json(path, data) -> None:
-    """Write `data` as JSON to `path` atomically (temporary file + `os.replace`)."""
+
+def write_bytes(path, data: bytes) -> None:
+    """Write `data` to `path` atomically (temporary file + `os.replace`): a reader, or a
+    run resumed after a kill, sees the old file or the new one, never half of one."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
+    tmp.write_bytes(data)
     os.replace(tmp, path)
+
+
+def write_json(path, data) -> None:
+    """Write `data` as JSON to `path` atomically."""
+    write_bytes(path, json.dumps(data, indent=2).encode())
+
+
+def write_npz(path, **arrays) -> None:
+    """Write `arrays` as an npz file to `path` atomically."""
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    write_bytes(path, buffer.getvalue())
 
 
 def add_wall_time(folder, part: str, seconds: float) -> dict:

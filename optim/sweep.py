@@ -10,7 +10,6 @@ simulation failed are kept, with `ok` False, and reported — never dropped.
 from __future__ import annotations
 
 import functools
-import io
 import itertools
 import os
 from pathlib import Path
@@ -23,6 +22,7 @@ import jaxengine as je
 from jaxengine.config import ConfigError
 
 from .problem import as_numpy, check_bounds, check_names, quantities, simulate_design
+from .records import write_npz
 
 SWEEP_FILE = "sweep.npz"
 _MEMBER_BYTES = 64e6  # assumed working memory of one vmapped member (transient ring model)
@@ -104,17 +104,13 @@ def _runner(devices):
 
 
 def _save(path: Path, names, designs, done, values) -> None:
-    buffer = io.BytesIO()
-    np.savez(
-        buffer,
+    write_npz(
+        path,
         names=np.array(names),
         designs=designs,
         done=done,
         **{f"q_{k}": v for k, v in values.items()},
     )
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(buffer.getvalue())
-    os.replace(tmp, path)
 
 
 def load_sweep(path) -> dict:
