@@ -38,6 +38,9 @@ from optim.records import add_wall_time, reset_wall_times, write_json
 from optim.sweep import latin_hypercube, sweep
 
 NAMES = ["crank_offset", "skirt_clearance", "bearing_clearance", "ring_tension"]
+CTOL = 1e-3
+"""Feasible: no normalised constraint above this (the optimiser's `ctol`), for the
+optimum and the hypercube designs alike."""
 
 
 def check_gradient(pipe, keys, variables, rel_step=1e-3) -> dict:
@@ -97,7 +100,7 @@ def main(argv=None) -> int:
         options=options,
         steps=steps,
         out=out,
-        learning_rate=0.1,
+        ctol=CTOL,
         resume=args.resume,
         pipeline=pipe,
     )
@@ -112,8 +115,10 @@ def main(argv=None) -> int:
     check = quantities(result, best)
     add_wall_time(out, "optimum_check_s", time.perf_counter() - t)
     g = {k: float(v) for k, v in obj.constraints(check, checked).items()}
+    simulations = res.simulations
     print(
-        f"optimum ({res.steps} steps = simulations with gradients, {times['optimiser_s']:.0f} s): "
+        f"optimum ({res.steps} steps, {simulations} simulations, {times['optimiser_s']:.0f} s, "
+        f"stop: {res.stop}): "
         f"{float(check['loss_total']):.5g} J/cycle; constraints {g}; skipped {res.skipped}"
     )
 
@@ -151,18 +156,22 @@ def main(argv=None) -> int:
         "optimum_J": float(check["loss_total"]),
         "optimum": res.x,
         "optimum_constraints": g,
-        "optimum_feasible": bool(all(v <= 0 for v in g.values())),
+        "optimum_feasible": bool(all(v <= CTOL for v in g.values())),
+        "feasibility_tolerance": CTOL,
         "per_conjunction": per_conjunction,
-        "optimiser_simulations": res.steps,
+        "optimiser_steps": res.steps,
+        "optimiser_simulations": simulations,
+        "optimiser_gradients": res.gradients,
+        "optimiser_stop": res.stop,
         "optimiser_feasible": res.feasible,
         "optimiser_converged": res.converged,
         "skipped_constraints": res.skipped,
         "baseline_gradient_check": gradient_check,
     }
-    chunk = max(1, res.steps)  # one compiled chunk size for every DOE
+    chunk = max(1, simulations)  # one compiled chunk size for every DOE
     doe = {}
     for factor in factors:
-        n = max(1, res.steps * factor)  # a step is one simulation (with gradients)
+        n = simulations * factor  # value-only trials and simulations with gradients alike
         designs = latin_hypercube(engine, box, n, seed=factor)
         t = time.perf_counter()
         data = sweep(
@@ -178,7 +187,7 @@ def main(argv=None) -> int:
         times = add_wall_time(out, f"doe_{factor}x_s", time.perf_counter() - t)
         feasible = data["ok"].copy()
         for v in obj.constraints(data, checked).values():
-            feasible &= np.asarray(v) <= 0
+            feasible &= np.asarray(v) <= CTOL
         doe[factor] = np.where(feasible, data["loss_total"], np.inf)
         best_doe = float(np.min(doe[factor])) if feasible.any() else None
         report[f"doe_{factor}x"] = {
@@ -197,15 +206,20 @@ def main(argv=None) -> int:
 
 
 def draw_progress(history, doe: dict, checked_optimum: float, out: Path) -> str:
-    """Best feasible total loss against simulations run: the optimiser (one simulation
-    with gradients a step) and each Latin hypercube (in its sampling order)."""
+    """Best feasible total loss against simulations run: the optimiser (each step's
+    simulations, its value-only line-search trials included) and each Latin hypercube
+    (in its sampling order)."""
     fig = Figure(figsize=(7.5, 4.5), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.subplots()
-    steps = np.arange(1, len(history) + 1)
+    simulations = np.array([r["simulations"] for r in history])
     feasible = np.array([r["objective"] if r["feasible"] else np.inf for r in history])
-    ax.step(steps, np.minimum.accumulate(feasible), where="post", lw=2, label="gradient (optax)")
-    ax.plot(steps[-1], checked_optimum, "o", mfc="none", ms=9, label="optimum, fresh simulation")
+    ax.step(
+        simulations, np.minimum.accumulate(feasible), where="post", lw=2, label="gradient-based"
+    )
+    ax.plot(
+        simulations[-1], checked_optimum, "o", mfc="none", ms=9, label="optimum, fresh simulation"
+    )
     for factor, values in doe.items():
         n = np.arange(1, len(values) + 1)
         ax.step(n, np.minimum.accumulate(values), where="post", label=f"Latin hypercube {factor}x")

@@ -198,8 +198,9 @@ def _add_optimise(sub) -> None:
     p = sub.add_parser(
         "optimise",
         help="minimise friction over design parameters under film, asperity, slap limits",
-        description="Gradient-based constrained optimisation (augmented Lagrangian, Adam "
-        "with projection); writes DIR/history.csv every step, DIR/optimum.toml and figures.",
+        description="Gradient-based constrained optimisation (augmented Lagrangian, projected "
+        "quasi-Newton steps with a line search, or Adam); writes DIR/history.csv every step, "
+        "DIR/optimum.toml and figures.",
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="engine file")
     p.add_argument("--vary", required=True, metavar="NAME[,NAME...]", help="je.DESIGN_PARAMS names")
@@ -237,7 +238,18 @@ def _add_optimise(sub) -> None:
         help="duty-cycle operating point (speed rpm, load N m, weight); repeatable",
     )
     p.add_argument("--tol", type=float, default=1e-3, help="projected-gradient tolerance")
-    p.add_argument("--lr", type=float, default=0.05, help="Adam step in unit-box variables")
+    p.add_argument(
+        "--method",
+        choices=("quasi-newton", "adam"),
+        default="quasi-newton",
+        help="inner solver (default quasi-newton: monotone, with a line search)",
+    )
+    p.add_argument(
+        "--lr",
+        type=float,
+        default=0.1,
+        help="first step (quasi-newton) or Adam step, in unit-box variables (default 0.1)",
+    )
     _common(p, "history.csv, optimum.toml and figures")
 
 
@@ -273,8 +285,10 @@ def _run_optimise(args, extra: dict) -> int:
     _check_out(out)
     if args.steps < 1:
         raise UsageError(f"--steps {args.steps}: allowed --steps >= 1")
-    if not (args.tol > 0 and args.lr > 0):
-        raise UsageError("--tol and --lr: allowed values > 0")
+    if not args.tol > 0:
+        raise UsageError(f"--tol {args.tol:g}: allowed --tol > 0")
+    if not 0 < args.lr <= 1:
+        raise UsageError(f"--lr {args.lr:g}: allowed 0 < --lr <= 1 (unit-box variables)")
     names = [n.strip() for n in args.vary.split(",") if n.strip()]
     base = _base_engine(args.config)
     bounds = {}
@@ -325,7 +339,7 @@ def _run_optimise(args, extra: dict) -> int:
     def progress(k, n, row):
         print(
             f"step {k}/{n}: objective {row['objective']:.6g}  max g {row['max_violation']:+.3g}  "
-            f"|grad| {row['grad_norm']:.3g}",
+            f"|grad| {row['grad_norm']:.3g}  ({row['simulations']} simulations)",
             file=sys.stderr,
             flush=True,
         )
@@ -339,6 +353,7 @@ def _run_optimise(args, extra: dict) -> int:
             bounds=bounds,
             steps=args.steps,
             tol=args.tol,
+            method=args.method,
             learning_rate=args.lr,
             out=out,
             resume=args.resume,
@@ -355,7 +370,11 @@ def _run_optimise(args, extra: dict) -> int:
     plots.history_figures(res.history, out)
     for s in res.skipped:
         _say(f"constraint {s} skipped: the model has no channel for it")
-    status = "converged" if res.converged else f"stopped after {res.steps} steps"
+    status = {
+        "converged": "converged",
+        "steps": f"stopped after {res.steps} steps",
+        "line search": f"stopped after {res.steps} steps: no descent left within the noise",
+    }[res.stop]
     print(f"optimise: {status}; {'feasible' if res.feasible else 'NO feasible design found'}")
     first = res.history[0]["objective"]
     print(

@@ -63,7 +63,7 @@ def test_optimise_e6_quick_beats_the_preset_and_the_same_size_doe(tmp_path):
     assert report["optimum_feasible"], report["optimum_constraints"]
     assert report["optimum_J"] < report["baseline_J"]
     assert report["per_conjunction"]["ring"]["change_pct"] < 0
-    # a gradient step is one simulation: the 1x hypercube has as many
+    # the 1x hypercube runs as many simulations as the optimiser (line-search trials included)
     assert report["doe_1x"]["simulations"] == report["optimiser_simulations"]
     assert report["optimum_J"] <= report["doe_1x"]["best_feasible_J"]
     for name in ("history.csv", "optimum.toml", *report["figures"]):

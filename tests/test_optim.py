@@ -265,4 +265,4 @@ def test_optimise_beats_preset_feasibly_and_resumes_exactly(engine, tmp_path):
     q = quantities(simulate_design(best, FAST), best)
     assert float(q["loss_total"]) < float(base["loss_total"])
     g = obj.constraints(q, spec)
-    assert all(float(v) <= 0 for v in g.values()), g
+    assert all(float(v) <= 1e-3 for v in g.values()), g  # optimise's default ctol
