@@ -34,6 +34,7 @@ _BALANCE = (
     "kinetic_energy_change",
     "potential_energy_change",
     "film_normal_work",
+    "elastic_damping_work",
 )
 
 
@@ -199,7 +200,13 @@ def summary_rows(result, engine) -> list[tuple[str, str, str]]:
         k = int(np.argmax(p))
         angle = float(np.asarray(ch["crank_angle"])[k])
         rows.append(("peak cylinder pressure", f"{p[k] / 1e5:.2f}", f"bar at {angle:.1f} deg"))
-    for key in ("gas_work", "load_work", "kinetic_energy_change", "film_normal_work"):
+    for key in (
+        "gas_work",
+        "load_work",
+        "kinetic_energy_change",
+        "film_normal_work",
+        "elastic_damping_work",
+    ):
         if key in losses:
             rows.append((key.replace("_", " "), f"{losses[key]:.3f}", "J/cycle"))
     friction = [k for k in losses if k not in _BALANCE]

@@ -18,6 +18,8 @@ Coordinates (SI), in this order; which ones are active is a static `Mechanism`:
     tilt     piston tilt about the pin, rad (+: points above the pin move toward +x)
     jx, jy   crank axis translation at the throw plane, m
     ax, ay   crank axis tilts about x and y, rad (small)
+    crank_mode0, ...  elastic modal coordinates of the crankshaft, m sqrt(kg)
+             (mass-normalised free-free modes in the body frame, `elastic.flex`)
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .elastic.flex import CrankModes
 from .params import Engine
 
 GRAVITY = 9.80665  # m/s^2, along -y
@@ -47,12 +50,15 @@ class Mechanism(eqx.Module):
             moment R * F about the pin) instead of on the piston axis. Off by default: on
             the straight-skirt preset it drives the piston into top-edge contact within a
             cycle and the solve stalls there (measured; see docs/validation.md).
+        crank_modes: elastic modes of the crankshaft (0: rigid crank); their shapes and
+            frequencies (`elastic.flex.CrankModes`) come with the model.
     """
 
     secondary_motion: bool = eqx.field(static=True, default=False)
     journal_motion: bool = eqx.field(static=True, default=False)
     conjunctions: bool = eqx.field(static=True, default=False)
     skirt_friction_moment: bool = eqx.field(static=True, default=False)
+    crank_modes: int = eqx.field(static=True, default=0)
 
     @property
     def coordinates(self) -> tuple[str, ...]:
@@ -61,6 +67,7 @@ class Mechanism(eqx.Module):
             names += ["lateral", "tilt"]
         if self.journal_motion:
             names += ["jx", "jy", "ax", "ay"]
+        names += [f"crank_mode{k}" for k in range(self.crank_modes)]
         return tuple(names)
 
     @property
@@ -68,11 +75,34 @@ class Mechanism(eqx.Module):
         return len(self.coordinates)
 
 
-def unpack(mechanism: Mechanism, q: jax.Array) -> dict[str, jax.Array]:
-    """Named coordinates from the active-coordinate vector; inactive ones are 0."""
+def unpack(mechanism: Mechanism, q: jax.Array, crank: CrankModes | None = None) -> dict:
+    """Named coordinates from the active-coordinate vector; inactive ones are 0.
+
+    Also the crank's elastic deflection at its interface nodes (`elastic.flex.INTERFACE`:
+    bearings 1-3, crankpin, flywheel) in the global frame, zero for a rigid crank:
+    `elastic_xy` (5, 2) [m], `elastic_tilt` (5, 2) [rad] about x and y, `elastic_twist`
+    (5,) [rad] about z; and the modal coordinates themselves, `modes` (n,).
+    """
     values = dict.fromkeys(ALL_COORDINATES, jnp.zeros((), q.dtype))
-    for i, name in enumerate(mechanism.coordinates):
+    for i, name in enumerate(
+        mechanism.coordinates[: len(mechanism.coordinates) - mechanism.crank_modes]
+    ):
         values[name] = q[i]
+    n = mechanism.crank_modes
+    if n and crank is None:
+        raise ValueError("an elastic crank needs its CrankModes (model.crank)")
+    xi = q[mechanism.size - n :] if n else jnp.zeros((0,), q.dtype)
+    values["modes"] = xi
+    if n:
+        body = crank.shapes @ xi  # (5, 6): body-frame deflection of each interface node
+        turn = jax.vmap(lambda v: _rot(values["phi"], v))
+        values["elastic_xy"] = turn(body[:, 0:2])
+        values["elastic_tilt"] = turn(body[:, 3:5])
+        values["elastic_twist"] = body[:, 5]
+    else:
+        values["elastic_xy"] = jnp.zeros((5, 2), q.dtype)
+        values["elastic_tilt"] = jnp.zeros((5, 2), q.dtype)
+        values["elastic_twist"] = jnp.zeros((5,), q.dtype)
     return values
 
 
@@ -91,10 +121,36 @@ def journal_centre(engine: Engine, c: dict, z) -> jax.Array:
     return jnp.stack([engine.geometry.crank_offset + c["jx"] + z * c["ay"], c["jy"] - z * c["ax"]])
 
 
+def bearing_journal(engine: Engine, c: dict, i) -> jax.Array:
+    """Centre (x, y) of main journal i (0-2) [m]: the crank axis there plus its elastic
+    deflection."""
+    return journal_centre(engine, c, engine.bearings.positions[i]) + c["elastic_xy"][i]
+
+
 def crankpin(engine: Engine, c: dict) -> jax.Array:
-    """Crankpin centre (x, y), m: axis + r (-sin phi, cos phi)."""
+    """Crankpin centre (x, y), m: axis + r (-sin phi, cos phi) + elastic deflection."""
     r = engine.geometry.crank_radius
-    return crank_axis(engine, c) + r * jnp.stack([-jnp.sin(c["phi"]), jnp.cos(c["phi"])])
+    rigid = crank_axis(engine, c) + r * jnp.stack([-jnp.sin(c["phi"]), jnp.cos(c["phi"])])
+    return rigid + c["elastic_xy"][3]
+
+
+def crank_rotation(c: dict, node: int):
+    """Rotation of the crank about z at interface node `node` [rad]: phi plus its twist
+    (0-2: bearings, 3: crankpin, 4: flywheel)."""
+    return c["phi"] + c["elastic_twist"][node]
+
+
+def drive_direction(mechanism: Mechanism, crank: CrankModes | None, dtype=jnp.float64):
+    """d(flywheel rotation)/dq: where a torque on the flywheel (the dynamometer's) acts,
+    e_phi plus the flywheel's twist per modal coordinate; its speed is this . q'."""
+    out = jnp.zeros(mechanism.size, dtype).at[0].set(1.0)
+    n = mechanism.crank_modes
+    return out.at[mechanism.size - n :].set(crank.shapes[4, 5]) if n else out
+
+
+def flywheel_tilt(c: dict) -> jax.Array:
+    """Tilt of the flywheel about x [rad] (nodding): the axis tilt plus elastic rotation."""
+    return c["ax"] + c["elastic_tilt"][4, 0]
 
 
 def gudgeon_pin(engine: Engine, c: dict) -> jax.Array:
@@ -129,12 +185,12 @@ def crank_cg(engine: Engine, c: dict) -> jax.Array:
     return axis + offset * jnp.stack([-jnp.sin(c["phi"]), jnp.cos(c["phi"])])
 
 
-def _point_coordinates(engine: Engine, mechanism: Mechanism, q):
+def _point_coordinates(engine: Engine, mechanism: Mechanism, q, crank=None):
     """Mass-centre coordinates and body angles r [m or rad] whose rates make up the
     translational and planar kinetic energy T = sum_k w_k (d r_k/dt)^2 / 2 (weights w_k
     from `_point_weights`, vertical entries marked by `_HEIGHTS`)."""
     m = engine.masses
-    c = unpack(mechanism, q)
+    c = unpack(mechanism, q, crank)
     cp, pin = crankpin(engine, c), gudgeon_pin(engine, c)
     rod_cg = cp + (m.conrod_cg_from_big_end / engine.geometry.conrod_length) * (pin - cp)
     piston_cg = piston_point(engine, c, -m.piston_cg_below_pin)
@@ -170,33 +226,53 @@ def _point_weights(engine: Engine) -> jax.Array:
 _HEIGHTS = jnp.array([0, 1, 0, 0, 1, 0, 0, 1], dtype=bool)  # which entries of r are y
 
 
-def _rotor_kinetic(engine: Engine, mechanism: Mechanism, q, qd):
-    """Spin and tilt kinetic energy [J] of crank + flywheel about its mass centre.
+def _rotor_kinetic(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
+    """Spin and tilt kinetic energy [J] of crank + flywheel about its mass centre, and
+    that of its elastic modes.
 
     Axisymmetric rotor with small tilts: T = I_t (ax'^2 + ay'^2)/2 + I_p (phi' + ax' ay)^2/2
     (the cross term carries the gyroscopic coupling). I_p here is the polar inertia about
-    the mass centre: the unbalance's own m e^2 is in the translational part.
+    the mass centre: the unbalance's own m e^2 is in the translational part. An elastic
+    crank adds T_el = xi'^T xi'/2 + phi' xi'^T G xi + phi'^2 (c^T xi + xi^T S xi/2) (the
+    spinning body frame, `elastic.flex`).
     """
     m = engine.masses
-    c, cd = unpack(mechanism, q), unpack(mechanism, qd)
+    c, cd = unpack(mechanism, q, crank), unpack(mechanism, qd, crank)
     offset = m.crank_unbalance / m.crank_mass
     polar_about_cg = m.crank_inertia - m.crank_mass * offset**2
     spin = cd["phi"] + cd["ax"] * c["ay"]
-    return 0.5 * (m.crank_tilt_inertia * (cd["ax"] ** 2 + cd["ay"] ** 2) + polar_about_cg * spin**2)
+    rigid = 0.5 * (
+        m.crank_tilt_inertia * (cd["ax"] ** 2 + cd["ay"] ** 2) + polar_about_cg * spin**2
+    )
+    if not mechanism.crank_modes:
+        return rigid
+    xi, xi_d, w = c["modes"], cd["modes"], cd["phi"]
+    elastic = 0.5 * xi_d @ xi_d + w * (xi_d @ crank.coriolis @ xi)
+    elastic = elastic + w**2 * (crank.centrifugal @ xi + 0.5 * xi @ crank.softening @ xi)
+    return rigid + elastic
 
 
-def energies(engine: Engine, mechanism: Mechanism, q, qd):
-    """Total kinetic and potential (gravity) energy of the mechanism, J."""
-    r, v = jax.jvp(lambda q: _point_coordinates(engine, mechanism, q), (q,), (qd,))
+def strain_energy(mechanism: Mechanism, q, crank=None):
+    """Elastic strain energy of the crank's modes, xi^T Omega^2 xi / 2 [J] (0 if rigid)."""
+    if not mechanism.crank_modes:
+        return jnp.zeros((), q.dtype)
+    xi = q[mechanism.size - mechanism.crank_modes :]
+    return 0.5 * jnp.sum((crank.omega * xi) ** 2)
+
+
+def energies(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
+    """Total kinetic and potential (gravity + strain) energy of the mechanism, J."""
+    r, v = jax.jvp(lambda q: _point_coordinates(engine, mechanism, q, crank), (q,), (qd,))
     w = _point_weights(engine)
-    kinetic = 0.5 * jnp.sum(w * v**2) + _rotor_kinetic(engine, mechanism, q, qd)
+    kinetic = 0.5 * jnp.sum(w * v**2) + _rotor_kinetic(engine, mechanism, q, qd, crank)
     potential = GRAVITY * jnp.sum(jnp.where(_HEIGHTS, w * r, 0.0))
-    return kinetic, potential
+    return kinetic, potential + strain_energy(mechanism, q, crank)
 
 
-def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd):
+def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
     """Mass matrix M(q) and the conservative right-hand side of seed eq (1).
 
+    With an elastic crank (`crank`: its modes) the strain energy's -dV/dq joins h.
     With T = sum_k w_k r_k'^2 / 2 + T_rotor and r = r(q), Lagrange's equations give
     M = J^T W J + d^2 T_rotor/dq'^2 and
     h = -J^T W (J' q') - J^T (g W e_y) + dT_rotor/dq - (d^2 T_rotor/dq' dq) q',
@@ -208,7 +284,7 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd):
     """
 
     def coords(q):
-        return _point_coordinates(engine, mechanism, q)
+        return _point_coordinates(engine, mechanism, q, crank)
 
     w = _point_weights(engine)
     jac = jax.jacfwd(coords)(q)
@@ -218,12 +294,13 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd):
     h = -jac.T @ (w * convective + weight)
 
     def rotor(q, qd):
-        return _rotor_kinetic(engine, mechanism, q, qd)
+        return _rotor_kinetic(engine, mechanism, q, qd, crank)
 
     d_rotor_dqd = jax.grad(rotor, argnums=1)
     mass = mass + jax.jacfwd(d_rotor_dqd, argnums=1)(q, qd)
     _, mixed = jax.jvp(lambda q: d_rotor_dqd(q, qd), (q,), (qd,))
     h = h + jax.grad(rotor, argnums=0)(q, qd) - mixed
+    h = h - jax.grad(lambda q: strain_energy(mechanism, q, crank))(q)
     return mass, h
 
 

@@ -13,23 +13,33 @@ import jax.numpy as jnp
 
 from . import dynamics, gas, kinematics, tribology
 from .dynamics import Mechanism
+from .elastic.flex import INTERFACE, CrankModes, crank_modes
 from .params import Engine
 
 DRIVES = ("dynamometer", "prescribed_speed")
 
 
 class Model(eqx.Module):
-    """Static model structure plus the precomputed cylinder-pressure table."""
+    """Static model structure plus what is precomputed from the engine once per solve:
+    the cylinder-pressure table and, for an elastic crank, its modes."""
 
     mechanism: Mechanism
     pressure: gas.PressureTable
     drive: str = eqx.field(static=True, default="dynamometer")
+    crank: CrankModes | None = None
 
 
 def make_model(engine: Engine, mechanism: Mechanism, drive: str = "dynamometer") -> Model:
     if drive not in DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {DRIVES}")
-    return Model(mechanism=mechanism, pressure=gas.pressure_table(engine), drive=drive)
+    crank = None
+    if mechanism.crank_modes:
+        if engine.crankshaft is None or engine.crankshaft.modes != mechanism.crank_modes:
+            raise ValueError("mechanism.crank_modes must equal engine.crankshaft.modes")
+        crank = crank_modes(
+            engine.crankshaft, engine.geometry.crank_radius, engine.bearings.positions
+        )
+    return Model(mechanism=mechanism, pressure=gas.pressure_table(engine), drive=drive, crank=crank)
 
 
 def crown_height(engine: Engine) -> jax.Array:
@@ -57,7 +67,8 @@ def power_names(model: Model) -> tuple[str, ...]:
 
     `gas` is the gas force's power; the conjunction names carry their friction power
     (negative: dissipated); `film_normal` the power of the films' normal forces on the
-    piston and journals (squeeze-film dissipation, part of the energy balance).
+    piston and journals (squeeze-film dissipation, part of the energy balance);
+    `elastic_damping` the modal damping's power in an elastic crank.
     """
     mech = model.mechanism
     names = ["gas"]
@@ -69,7 +80,14 @@ def power_names(model: Model) -> tuple[str, ...]:
             names += ["bearing1", "bearing2", "bearing3"]
     if mech.secondary_motion or mech.journal_motion:
         names.append("film_normal")
+    if mech.crank_modes:
+        names.append("elastic_damping")
     return tuple(names)
+
+
+def _coords(model: Model, q) -> dict:
+    """Named coordinates (and the elastic crank's deflections) at q."""
+    return dynamics.unpack(model.mechanism, q, model.crank)
 
 
 def _finite_or(x, fallback):
@@ -83,7 +101,7 @@ def _viscosity(engine: Engine, temperature_c):
     return tribology.vogel_viscosity(temperature_c, a=lub.vogel_a, b=lub.vogel_b, c=lub.vogel_c)
 
 
-def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels, powers):
+def _ring(engine: Engine, model, q, qd, h_ring, p_gas, piston_velocity, channels, powers):
     """Ring film rate, friction generalised force; seed eqs 6-7, 13-15 (MODEL.md 3.2)."""
     ring, lub, bore = engine.ring, engine.lubricant, engine.geometry.bore
     circumference = jnp.pi * bore
@@ -119,7 +137,7 @@ def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels,
     )
 
     def ring_point(q):
-        return dynamics.piston_point(engine, dynamics.unpack(mech, q), ring.height_above_pin)
+        return dynamics.piston_point(engine, _coords(model, q), ring.height_above_pin)
 
     force = dynamics.point_force(
         ring_point, q, jnp.stack([jnp.zeros_like(res.friction), res.friction])
@@ -140,10 +158,11 @@ def _ring(engine: Engine, mech, q, qd, h_ring, p_gas, piston_velocity, channels,
     return force, h_rate
 
 
-def _skirt(engine: Engine, mech, q, qd, c, cd, piston_velocity, channels, powers):
+def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, powers):
     """Thrust and anti-thrust skirt films: lateral force, moment and friction.
 
     Both sides come from one vmapped call of the same law (compiled once)."""
+    mech = model.mechanism
     skirt = engine.skirt
     eta = _viscosity(engine, engine.lubricant.liner_temperature)
     sides = jnp.array([1.0, -1.0])
@@ -171,7 +190,7 @@ def _skirt(engine: Engine, mech, q, qd, c, cd, piston_velocity, channels, powers
             arm = radius if mech.skirt_friction_moment else 0.0
 
             def surface_point(q, side=sides[k], arm=arm):
-                return dynamics.piston_point(engine, dynamics.unpack(mech, q), z_mid, side * arm)
+                return dynamics.piston_point(engine, _coords(model, q), z_mid, side * arm)
 
             friction = res.friction[k]
             force = dynamics.point_force(
@@ -194,21 +213,23 @@ def _skirt(engine: Engine, mech, q, qd, c, cd, piston_velocity, channels, powers
     return total, jnp.dot(normal, qd)
 
 
-def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
-    """Three main bearings: film forces on the journals and friction torques on the crank.
+def _bearings(engine: Engine, model, q, qd, omega, channels, powers):
+    """Three main bearings: film forces on the journals (at their deflected centres) and
+    friction torques on the crank (at the journals' rotation, twist included).
 
     The three bearings come from one vmapped call of the law (compiled once)."""
+    mech = model.mechanism
     b, surf = engine.bearings, engine.surfaces
     eta = _viscosity(engine, b.inlet_temperature)
 
-    def centre(q, z):
-        c = dynamics.unpack(mech, q)
-        return dynamics.journal_centre(engine, c, z) - jnp.stack(
+    def centre(q, i):
+        c = _coords(model, q)
+        return dynamics.bearing_journal(engine, c, i) - jnp.stack(
             [engine.geometry.crank_offset, jnp.zeros(())]
         )
 
-    def one(z):
-        e, v = jax.jvp(lambda q: centre(q, z), (q,), (qd,))
+    def one(i):
+        e, v = jax.jvp(lambda q: centre(q, i), (q,), (qd,))
         res = tribology.journal_bearing(
             eta,
             omega,
@@ -227,17 +248,20 @@ def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
             boundary_coefficient=surf.boundary_coefficient,
         )
         normal = dynamics.point_force(
-            lambda q: centre(q, z), q, jnp.stack([res.force_x, res.force_y])
+            lambda q: centre(q, i), q, jnp.stack([res.force_x, res.force_y])
         )
-        return e, res, normal
+        friction = dynamics.point_force(
+            lambda q: dynamics.crank_rotation(_coords(model, q), i), q, res.friction_torque
+        )
+        return e, res, normal, friction
 
-    e, res, normal = jax.vmap(one)(b.positions)
+    e, res, normal, friction_forces = jax.vmap(one)(jnp.arange(3))
     normal = jnp.sum(normal, axis=0)
     total = normal
     for i in range(3):
         name = f"bearing{i + 1}"
         if mech.conjunctions:
-            friction = dynamics.coordinate_torque(mech, "phi", res.friction_torque[i])
+            friction = friction_forces[i]
             powers[name] = jnp.dot(friction, qd)
             total = total + friction
         channels.update(
@@ -256,6 +280,23 @@ def _bearings(engine: Engine, mech, q, qd, omega, channels, powers):
     return total, jnp.dot(normal, qd)
 
 
+def _crank_elastic(model: Model, q, qd, c, channels):
+    """The elastic crank's modal damping force (-2 zeta omega xi' on each mode) and its
+    channels: modal coordinates, interface deflections (global x, y), flywheel twist."""
+    mech, crank = model.mechanism, model.crank
+    n = mech.crank_modes
+    xi_rate = qd[mech.size - n :]
+    force = jnp.zeros_like(q).at[mech.size - n :].set(-crank.damping * xi_rate)
+    for k in range(n):
+        channels[f"crank_mode{k}"] = c["modes"][k]
+    for i, node in enumerate(INTERFACE):
+        channels[f"{node}_deflection_x"] = c["elastic_xy"][i, 0]
+        channels[f"{node}_deflection_y"] = c["elastic_xy"][i, 1]
+    channels["flywheel_twist"] = c["elastic_twist"][4]
+    channels["crank_strain_energy"] = dynamics.strain_energy(mech, q, crank)
+    return force
+
+
 def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
     """All applied generalised forces (except the crank drive) and the reported quantities.
 
@@ -264,19 +305,19 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
             states in `extra_names` order (SI).
     """
     mech = model.mechanism
-    c, cd = dynamics.unpack(mech, q), dynamics.unpack(mech, qd)
+    c, cd = _coords(model, q), dynamics.unpack(mech, qd, model.crank)
     theta = kinematics.cycle_angle(c["phi"], engine.geometry)
     p = gas.cylinder_pressure(theta, model.pressure)
     area = jnp.pi * engine.geometry.bore**2 / 4
     gas_force = -(p - engine.combustion.crankcase_pressure) * area
 
     def crown(q):
-        return dynamics.piston_point(engine, dynamics.unpack(mech, q), crown_height(engine))
+        return dynamics.piston_point(engine, _coords(model, q), crown_height(engine))
 
     q_total = dynamics.point_force(crown, q, jnp.stack([jnp.zeros_like(gas_force), gas_force]))
     powers = {"gas": jnp.dot(q_total, qd)}
     pin, pin_velocity = jax.jvp(
-        lambda q: dynamics.gudgeon_pin(engine, dynamics.unpack(mech, q)), (q,), (qd,)
+        lambda q: dynamics.gudgeon_pin(engine, _coords(model, q)), (q,), (qd,)
     )
     channels = {
         "gas_pressure": p,
@@ -287,19 +328,24 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
     rates = []
     normal_power = jnp.zeros(())
     if mech.conjunctions:
-        force, h_rate = _ring(engine, mech, q, qd, extras[0], p, pin_velocity[1], channels, powers)
+        force, h_rate = _ring(engine, model, q, qd, extras[0], p, pin_velocity[1], channels, powers)
         q_total = q_total + force
         rates.append(h_rate)
     if mech.secondary_motion:
-        force, power = _skirt(engine, mech, q, qd, c, cd, pin_velocity[1], channels, powers)
+        force, power = _skirt(engine, model, q, qd, c, cd, pin_velocity[1], channels, powers)
         q_total, normal_power = q_total + force, normal_power + power
         channels.update(piston_lateral=c["lateral"], piston_tilt=c["tilt"])
     if mech.journal_motion:
-        force, power = _bearings(engine, mech, q, qd, cd["phi"], channels, powers)
+        force, power = _bearings(engine, model, q, qd, cd["phi"], channels, powers)
         q_total, normal_power = q_total + force, normal_power + power
-        channels["flywheel_nodding_velocity"] = engine.masses.flywheel_radius * cd["ax"]
+        _, tilt_rate = jax.jvp(lambda q: dynamics.flywheel_tilt(_coords(model, q)), (q,), (qd,))
+        channels["flywheel_nodding_velocity"] = engine.masses.flywheel_radius * tilt_rate
     if mech.secondary_motion or mech.journal_motion:
         powers["film_normal"] = normal_power
+    if mech.crank_modes:
+        force = _crank_elastic(model, q, qd, c, channels)
+        powers["elastic_damping"] = jnp.dot(force, qd)
+        q_total = q_total + force
     return Evaluation(
         generalised_force=q_total,
         extra_rates=jnp.stack(rates) if rates else jnp.zeros((0,), q.dtype),

@@ -14,6 +14,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .elastic.flex import ElasticCrank
+
 jax.config.update("jax_enable_x64", True)
 
 
@@ -242,7 +244,11 @@ class Operating(eqx.Module):
 
 
 class Engine(eqx.Module):
-    """The whole engine: one pytree of parameter groups (SI units)."""
+    """The whole engine: one pytree of parameter groups (SI units).
+
+    `crankshaft` makes the crank elastic (`elastic.flex.ElasticCrank`: its beam
+    geometry and the modes kept); None keeps it rigid. Its rigid-body properties stay
+    those of `masses` either way."""
 
     geometry: Geometry
     masses: Masses
@@ -253,6 +259,7 @@ class Engine(eqx.Module):
     lubricant: Lubricant
     combustion: Combustion
     operating: Operating
+    crankshaft: ElasticCrank | None = None  # None: the rigid crank of `masses`
 
 
 # name -> (path of attributes in the Engine tree). `stroke` etc. are direct leaves.

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from .elastic.flex import ElasticCrank
 from .params import (
     Combustion,
     Engine,
@@ -55,13 +56,16 @@ def _balanced_crank_unbalance(
     return -(rod_rotating + reciprocating_fraction * recip) * crank_radius
 
 
-def ricardo_e6(calibrate: bool = True) -> Engine:
+def ricardo_e6(calibrate: bool = True, elastic_crank: bool = False) -> Engine:
     """The Ricardo E6 of the paper at 1800 rpm and 40 N m (MODEL.md section 7).
 
     Args:
         calibrate: set the Wiebe heat release by a root find so that the steady brake
             torque equals the load torque (see `gas.calibrate_heat_release`). With
             False the heat release is left at a first guess of 1.0 kJ per cycle.
+        elastic_crank: an elastic crankshaft (`elastic.flex.ElasticCrank()`: the beam
+            model of `elastic.components` with its (A) dimensions, 6 free-free modes,
+            2 % modal damping) instead of the rigid one.
     """
     conrod_length = 240 * _MM  # (A) crank ratio r/l = 0.25, typical of the E6 family
     stroke = 120 * _MM  # paper
@@ -162,6 +166,7 @@ def ricardo_e6(calibrate: bool = True) -> Engine:
         lubricant=lubricant,
         combustion=combustion,
         operating=operating,
+        crankshaft=ElasticCrank() if elastic_crank else None,
     )
     if calibrate:
         from .gas import calibrate_heat_release

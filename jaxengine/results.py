@@ -123,12 +123,13 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     def mechanical(phi, y):
         _, q_rest, qd, _, _ = layout.split(y)
         q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-        return dynamics.energies(engine, mech, q, qd)
+        return dynamics.energies(engine, mech, q, qd, model.crank)
 
     t0_kin, t0_pot = mechanical(phi[0], y0)
     t1_kin, t1_pot = mechanical(phi[0] + CYCLE, final)
     energies = dict(zip(layout.power_names, layout.split(final)[4], strict=True))
-    frictions = {k: v for k, v in energies.items() if k not in ("gas", "load", "film_normal")}
+    not_friction = ("gas", "load", "film_normal", "elastic_damping")
+    frictions = {k: v for k, v in energies.items() if k not in not_friction}
     losses = {
         **{k: -v for k, v in frictions.items()},  # friction powers are negative (dissipated)
         "total": -sum(frictions.values(), jnp.zeros(())),
@@ -139,6 +140,8 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     }
     if "film_normal" in energies:
         losses["film_normal_work"] = -energies["film_normal"]  # squeeze-film dissipation
+    if "elastic_damping" in energies:
+        losses["elastic_damping_work"] = -energies["elastic_damping"]  # modal damping
     ok = jnp.all(jnp.isfinite(ys))
     stats = {"accepted_steps": n_acc, "rejected_steps": n_rej}
     if residual is not None:
@@ -165,13 +168,14 @@ def make_result(assembled, grid_states, codes, residual, numerics) -> Result:
 
 def energy_balance_residual(losses: dict) -> jax.Array:
     """Energy per cycle that the balance misses [J] (MODEL.md 5):
-    W_gas - W_load - friction - squeeze-film work - change of kinetic and potential energy.
-    Zero up to the integration tolerance."""
+    W_gas - W_load - friction - squeeze-film work - modal damping work - change of kinetic
+    and potential (gravity + strain) energy. Zero up to the integration tolerance."""
     return (
         losses["gas_work"]
         - losses["load_work"]
         - losses["total"]
         - losses.get("film_normal_work", 0.0)
+        - losses.get("elastic_damping_work", 0.0)
         - losses["kinetic_energy_change"]
         - losses["potential_energy_change"]
     )

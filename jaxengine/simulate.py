@@ -134,9 +134,12 @@ def setup(engine: Engine, mechanism: Mechanism, drive: str):
 def make_layout(engine: Engine, model: model_lib.Model) -> Layout:
     mech = model.mechanism
     omega0 = engine.operating.speed
-    q_scale = jnp.asarray(
-        [_COORDINATE_SCALES[n](engine) for n in mech.coordinates[1:]], dtype=jnp.float64
-    ).reshape(-1)
+    rigid = mech.coordinates[1 : mech.size - mech.crank_modes]
+    q_scale = jnp.asarray([_COORDINATE_SCALES[n](engine) for n in rigid], dtype=jnp.float64)
+    if mech.crank_modes:  # a modal coordinate that deflects some interface by a clearance
+        largest = jnp.max(jnp.abs(model.crank.shapes[:, 0:3, :]), axis=(0, 1))
+        q_scale = jnp.concatenate([q_scale.reshape(-1), engine.bearings.clearance / largest])
+    q_scale = q_scale.reshape(-1)
     qd_scale = jnp.concatenate([jnp.atleast_1d(omega0), q_scale * omega0])
     extra_scale = jnp.asarray(
         [_EXTRA_SCALES[n](engine) for n in model_lib.extra_names(mech)], dtype=jnp.float64
@@ -171,12 +174,13 @@ def _energy_scales(engine: Engine, names: tuple[str, ...]) -> jax.Array:
 def accelerations(engine: Engine, model: model_lib.Model, t, q, qd, extras):
     """Coordinate accelerations [SI], absorbed drive torque [N m] and the evaluation."""
     mech = model.mechanism
-    mass, h = dynamics.lagrange_terms(engine, mech, q, qd)
+    mass, h = dynamics.lagrange_terms(engine, mech, q, qd, model.crank)
     ev = model_lib.evaluate(engine, model, t, q, qd, extras)
     rhs = h + ev.generalised_force
     if model.drive == "dynamometer":
-        torque = model_lib.drive_torque(engine, qd[0])
-        qdd = jnp.linalg.solve(mass, rhs.at[0].add(-torque))
+        direction = dynamics.drive_direction(mech, model.crank, q.dtype)  # at the flywheel
+        torque = model_lib.drive_torque(engine, direction @ qd)
+        qdd = jnp.linalg.solve(mass, rhs - torque * direction)
     else:  # prescribed speed: phi'' = 0, the drive supplies what the phi equation lacks
         if mech.size > 1:
             qdd_rest = jnp.linalg.solve(mass[1:, 1:], rhs[1:])
@@ -194,7 +198,9 @@ def vector_field(phi, y, args):
     q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
     qdd, torque, ev = accelerations(engine, model, t, q, qd, extras)
     omega = qd[0]
-    powers = jnp.stack([torque * omega] + [ev.powers[n] for n in layout.power_names[1:]])
+    flywheel_speed = dynamics.drive_direction(model.mechanism, model.crank, y.dtype) @ qd
+    drive_power = torque * (flywheel_speed if model.drive == "dynamometer" else omega)
+    powers = jnp.stack([drive_power] + [ev.powers[n] for n in layout.power_names[1:]])
     return layout.join(
         1.0 / omega, qd[1:] / omega, qdd / omega, ev.extra_rates / omega, powers / omega
     )
@@ -313,6 +319,7 @@ def simulate(
     journal_motion: bool = True,
     conjunctions: bool = True,
     skirt_friction_moment: bool = False,
+    elastic: bool = True,
     rtol: float = 1e-6,
     atol: float = 1e-6,
     max_steps: int = 20_000,
@@ -340,6 +347,9 @@ def simulate(
             All three False is the rigid "foundation" model.
         skirt_friction_moment: apply skirt friction at the skirt surface (its tilting
             moment about the pin) rather than on the piston axis (see `Mechanism`).
+        elastic: model the engine's elastic crankshaft (`engine.crankshaft`, Craig–Bampton
+            modes) where it has one; it needs the journal motion (the bearings carry the
+            crank), so without journal motion the crank is rigid. False: rigid crank.
         rtol, atol: tolerances on the scaled state (order-one variables). At the
             default 1e-6 the coupled E6's total friction is within 3e-6 of its value at
             1e-7 (docs/validation.md).
@@ -365,6 +375,9 @@ def simulate(
         journal_motion=journal_motion,
         conjunctions=conjunctions,
         skirt_friction_moment=skirt_friction_moment,
+        crank_modes=engine.crankshaft.modes
+        if elastic and journal_motion and engine.crankshaft is not None
+        else 0,
     )
     numerics = Numerics(
         rtol=rtol,
@@ -467,7 +480,8 @@ def diagnose(engine: Engine, mechanism: Mechanism, drive: str, phi, y) -> str:
     rates = np.abs(np.asarray(rates))[periodic]
     k = int(np.argmax(rates))
     name = names[periodic][k]
-    owner = _STATE_OWNERS[name.removesuffix("_rate")]
+    base = name.removesuffix("_rate")
+    owner = "elastic crankshaft" if base.startswith("crank_mode") else _STATE_OWNERS[base]
     films = []
     for key, label in (
         ("ring_film", "ring film"),
