@@ -431,6 +431,45 @@ def overlay(results, labels, panels, title: str, size=None) -> Figure:
     return fig
 
 
+def nodding_spectra(results, labels, max_order: float = 30.0) -> Figure:
+    """Engine-order spectra of the flywheel nodding velocity of several results (rigid
+    against elastic crank), log amplitude, the third order marked."""
+    fig, ax = _new(1, 1, size=(8.0, 4.5))
+    for k, (result, label) in enumerate(zip(results, labels, strict=True)):
+        orders, amp = engine_order_spectrum(_ch(result, "flywheel_nodding_velocity"), cycles=1)
+        orders, amp = np.asarray(orders), np.asarray(amp) / _MM
+        keep = (orders > 0.0) & (orders <= max_order)
+        ax.semilogy(orders[keep], amp[keep], "o-", ms=2.5, lw=1.0, color=f"C{k}", label=label)
+    ax.axvline(3.0, color="0.5", lw=0.8, ls="--")
+    ax.text(3.1, 0.98, "3rd order", transform=ax.get_xaxis_transform(), va="top", fontsize=8)
+    ax.set_xlim(0.0, max_order)
+    ax.set_xlabel("Engine order [-] (multiples of crank speed; half orders: 4-stroke cycle)")
+    ax.set_ylabel("Amplitude [mm/s]")
+    ax.set_title("Spectrum of the flywheel nodding velocity: rigid and elastic crankshaft")
+    ax.grid(True, which="both", color="0.92")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def crank_deflection(result, engine) -> Figure | None:
+    """Elastic deflection of the crank's interface nodes against crank angle (elastic
+    crank only): crankpin and main journals, x (lateral) and y (bore axis)."""
+    if not _has(result, "crankpin_deflection_x"):
+        return None
+    fig, axes = _new(2, 1, size=(8.0, 7.0), sharex=True)
+    for ax, axis in zip(axes, ("x", "y"), strict=True):
+        items = [
+            (f"{n}_deflection_{axis}", n)
+            for n in ("crankpin", "bearing1", "bearing2", "bearing3", "flywheel")
+        ]
+        _lines(ax, result, items, scale=1e-6)
+        _strokes(ax, names=axis == "x")
+        ax.set_ylabel(f"Deflection {axis} [um]")
+    axes[0].set_xlabel("")
+    axes[0].set_title("Elastic deflection of the crankshaft (relative to its mean axes)", pad=14)
+    return fig
+
+
 FIGURES: dict[str, Callable] = {
     "pressure": pressure,
     "pv_diagram": pv_diagram,
@@ -447,6 +486,7 @@ FIGURES: dict[str, Callable] = {
     "energy_losses": energy_losses,
     "piston_secondary": piston_secondary,
     "bearing_orbits": bearing_orbits,
+    "crank_deflection": crank_deflection,
 }
 """File stem -> figure function `(result, engine) -> Figure | None`."""
 

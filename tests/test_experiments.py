@@ -1,5 +1,6 @@
-"""The experiments' `--quick` modes (ring-only model), end to end: each runs, writes what
-its docstring lists, and its checks hold. Slow (a few minutes each on 2 cores)."""
+"""The experiments' `--quick` modes (ring-only model; elastic_crank: two transient cycles of
+the coupled model), end to end: each runs, writes what its docstring lists, and its checks
+hold. Slow (a few minutes each on 2 cores)."""
 
 import importlib.util
 import json
@@ -7,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from optim.objectives import CONJUNCTIONS
 
 _EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
@@ -68,3 +71,28 @@ def test_optimise_e6_quick_beats_the_preset_and_the_same_size_doe(tmp_path):
     assert report["optimum_J"] <= report["doe_1x"]["best_feasible_J"]
     for name in ("history.csv", "optimum.toml", *report["figures"]):
         assert (tmp_path / name).is_file()
+
+
+# ---------------------------------------------------------------- elastic crank
+
+
+@pytest.mark.slow
+def test_elastic_crank_quick_stiff_limit_energy_balance_and_spectrum(tmp_path):
+    """Two transient cycles of the coupled model with the rigid crank, the elastic crank
+    and the elastic crank 1e6 x stiffer (one test: the three runs are shared)."""
+    assert _script("elastic_crank").main(["--quick", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "elastic_crank.json").read_text())
+    for name in report["figures"]:
+        assert (tmp_path / name).stat().st_size > 10_000
+    # the infinitely stiff crank is the rigid crank
+    assert set(report["stiff_vs_rigid_rel"]) >= {"total", *CONJUNCTIONS}
+    for k, rel in report["stiff_vs_rigid_rel"].items():
+        assert rel <= 1e-3, (k, rel)
+    # the energy balance closes with strain energy and modal damping
+    losses = report["losses_J"]["elastic"]
+    assert losses["elastic_damping_work"] > 0.0
+    assert abs(report["energy_balance_residual_J"]["elastic"]) <= 2e-3 * losses["gas_work"]
+    # flexibility changes the nodding spectrum above the third engine order
+    change = report["nodding_spectrum_change"]
+    assert change["3rd_to_30th"] > 0.1, change
+    assert change["3rd_to_30th"] > 2 * change["up_to_3rd"], change

@@ -3,8 +3,8 @@
 Independent answers: the full FE model's free-free eigenvalues by scipy; the mean-axis
 conditions and orthonormality as identities of the full mass matrix; the rotating-frame
 kinetic energy as the quadratic form of the full FE velocity field; central differences.
-The simulations (slow): the stiff limit against the rigid crank, the energy balance with
-strain energy and modal damping, the nodding spectrum.
+The simulations (stiff limit, energy balance, nodding spectrum) are checked on
+experiments/elastic_crank.py's report in tests/test_experiments.py (slow).
 """
 
 from __future__ import annotations
@@ -18,8 +18,6 @@ import scipy.linalg as sla
 
 import jaxengine as je
 from jaxengine.elastic import beam, flex
-from jaxengine.results import energy_balance_residual, engine_order_spectrum
-from optim.objectives import CONJUNCTIONS
 
 
 @pytest.fixture(scope="module")
@@ -99,53 +97,3 @@ def test_first_frequency_gradient_wrt_web_thickness_matches_central_differences(
     h = 1e-3 * t0
     fd = (float(first_hz(jnp.asarray(t0 + h))) - float(first_hz(jnp.asarray(t0 - h)))) / (2 * h)
     assert abs(ad - fd) <= 1e-4 * abs(fd), (ad, fd)
-
-
-# ---------------------------------------------------------------- in the engine (slow)
-
-
-def _losses(result):
-    return {k: float(v) for k, v in result.losses.items()}
-
-
-@pytest.fixture(scope="module")
-def transient(engine):
-    """Two transient cycles of the coupled model: rigid, elastic, and 1e6 x stiffer."""
-    stiff = eqx.tree_at(lambda e: e.crankshaft.stiffness_scale, engine, jnp.asarray(1e6))
-    runs = {}
-    for name, e, elastic in (
-        ("rigid", engine, False),
-        ("elastic", engine, True),
-        ("stiff", stiff, True),
-    ):
-        runs[name] = je.simulate(e, cycles=2, elastic=elastic)
-    return runs
-
-
-@pytest.mark.slow
-def test_infinitely_stiff_crank_is_the_rigid_crank(transient):
-    rigid, stiff = _losses(transient["rigid"]), _losses(transient["stiff"])
-    for k in ("total",) + CONJUNCTIONS:
-        assert abs(stiff[k] - rigid[k]) <= 1e-3 * abs(rigid[k]), (k, stiff[k], rigid[k])
-
-
-@pytest.mark.slow
-def test_energy_balance_closes_with_strain_energy_and_modal_damping(transient):
-    losses = transient["elastic"].losses
-    assert float(losses["elastic_damping_work"]) > 0.0
-    assert abs(float(energy_balance_residual(losses))) <= 2e-3 * float(losses["gas_work"])
-
-
-@pytest.mark.slow
-def test_elastic_crank_changes_the_nodding_spectrum_above_the_third_order(transient):
-    def spectrum(r):
-        return np.asarray(engine_order_spectrum(r.channels["flywheel_nodding_velocity"])[1])
-
-    rigid, elastic = spectrum(transient["rigid"]), spectrum(transient["elastic"])
-    orders = np.asarray(
-        engine_order_spectrum(transient["rigid"].channels["flywheel_nodding_velocity"])[0]
-    )
-    low, high = orders <= 3.0, (orders > 3.0) & (orders <= 30.0)
-    change = lambda band: np.linalg.norm(elastic[band] - rigid[band]) / np.linalg.norm(rigid[band])  # noqa: E731
-    assert change(high) > 0.1, change(high)
-    assert change(high) > 2 * change(low), (change(low), change(high))
