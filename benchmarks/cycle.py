@@ -5,7 +5,8 @@ Not a timed test: run it by hand, e.g.
 
     .venv/bin/python benchmarks/cycle.py --model coupled --cycles 3 --periodic --gradient
 
-It prints one line per model: the first call (compile + run) and then the mean wall time
+It prints one line per model (foundation, coupled, and coupled-elastic: the coupled model
+with the elastic crankshaft of `presets.ricardo_e6(elastic_crank=True)`): the first call (compile + run) and then the mean wall time
 of the cycles that follow, with the accepted and rejected steps of the kept cycle and the
 energy terms; with --periodic the periodic orbit (first call and a second, warm call) and
 its shooting iterations; with --gradient `jax.grad` of the periodic total friction with
@@ -29,7 +30,9 @@ import jaxengine as je
 MODELS = {
     "foundation": dict(secondary_motion=False, journal_motion=False, conjunctions=False),
     "coupled": dict(secondary_motion=True, journal_motion=True, conjunctions=True),
+    "coupled-elastic": dict(secondary_motion=True, journal_motion=True, conjunctions=True),
 }
+"""Model name -> simulate options; "coupled-elastic" runs the E6 with its elastic crank."""
 
 
 GRADIENT_PARAMS = ("crank_offset", "skirt_clearance", "bearing_clearance", "ring_tension")
@@ -74,7 +77,7 @@ def gradient(engine, options: dict, warm_solve_s: float) -> dict:
 
 
 def run(model: str, cycles: int, rtol: float, with_periodic=False, with_gradient=False) -> dict:
-    engine = je.presets.ricardo_e6()
+    engine = je.presets.ricardo_e6(elastic_crank=model == "coupled-elastic")
     options = dict(MODELS[model], rtol=rtol, atol=rtol, throw=False)
     t0 = time.perf_counter()
     first = je.simulate(engine, cycles=1, **options)

@@ -183,6 +183,8 @@ def draw_ranking(S, labels, out: Path) -> str:
     ax.plot(lo, y, "|", color="k"), ax.plot(hi, y, "|", color="k")
     ax.axvline(0, color="0.5", lw=0.8)
     ax.set_xscale("symlog", linthresh=1e-3)
+    reach = 1.5 * float(np.max(np.abs(S)))  # symmetric, so no bar is clipped
+    ax.set_xlim(-reach, reach)
     ax.set_yticks(y, [labels[j] for j in order], fontsize=8)
     ax.set(
         xlabel="S = d ln(total friction) / d ln p  (range over the speed-load map)",
