@@ -75,26 +75,28 @@ class Mechanism(eqx.Module):
         return len(self.coordinates)
 
 
-def unpack(mechanism: Mechanism, q: jax.Array, crank: CrankModes | None = None) -> dict:
-    """Named coordinates from the active-coordinate vector; inactive ones are 0.
+def named(mechanism: Mechanism, v: jax.Array) -> dict:
+    """Named entries of a coordinate (or rate) vector, inactive ones 0, and the modal
+    part as `modes` (empty for a rigid crank). No deflections: see `unpack`."""
+    values = dict.fromkeys(ALL_COORDINATES, jnp.zeros((), v.dtype))
+    rigid = mechanism.size - mechanism.crank_modes
+    for i, name in enumerate(mechanism.coordinates[:rigid]):
+        values[name] = v[i]
+    values["modes"] = v[rigid:]
+    return values
 
-    Also the crank's elastic deflection at its interface nodes (`elastic.flex.INTERFACE`:
-    bearings 1-3, crankpin, flywheel) in the global frame, zero for a rigid crank:
-    `elastic_xy` (5, 2) [m], `elastic_tilt` (5, 2) [rad] about x and y, `elastic_twist`
-    (5,) [rad] about z; and the modal coordinates themselves, `modes` (n,).
+
+def unpack(mechanism: Mechanism, q: jax.Array, crank: CrankModes | None = None) -> dict:
+    """Named coordinates from the active-coordinate vector (`named`), and the crank's
+    elastic deflection at its interface nodes (`elastic.flex.INTERFACE`: bearings 1-3,
+    crankpin, flywheel) in the global frame, zero for a rigid crank: `elastic_xy` (5, 2)
+    [m], `elastic_tilt` (5, 2) [rad] about x and y, `elastic_twist` (5,) [rad] about z.
     """
-    values = dict.fromkeys(ALL_COORDINATES, jnp.zeros((), q.dtype))
-    for i, name in enumerate(
-        mechanism.coordinates[: len(mechanism.coordinates) - mechanism.crank_modes]
-    ):
-        values[name] = q[i]
-    n = mechanism.crank_modes
-    if n and crank is None:
-        raise ValueError("an elastic crank needs its CrankModes (model.crank)")
-    xi = q[mechanism.size - n :] if n else jnp.zeros((0,), q.dtype)
-    values["modes"] = xi
-    if n:
-        body = crank.shapes @ xi  # (5, 6): body-frame deflection of each interface node
+    values = named(mechanism, q)
+    if mechanism.crank_modes:
+        if crank is None:
+            raise ValueError("an elastic crank needs its CrankModes (model.crank)")
+        body = crank.shapes @ values["modes"]  # (5, 6): body-frame deflection per node
         turn = jax.vmap(lambda v: _rot(values["phi"], v))
         values["elastic_xy"] = turn(body[:, 0:2])
         values["elastic_tilt"] = turn(body[:, 3:5])
@@ -237,7 +239,7 @@ def _rotor_kinetic(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
     spinning body frame, `elastic.flex`).
     """
     m = engine.masses
-    c, cd = unpack(mechanism, q, crank), unpack(mechanism, qd, crank)
+    c, cd = named(mechanism, q), named(mechanism, qd)
     offset = m.crank_unbalance / m.crank_mass
     polar_about_cg = m.crank_inertia - m.crank_mass * offset**2
     spin = cd["phi"] + cd["ax"] * c["ay"]
@@ -256,8 +258,7 @@ def strain_energy(mechanism: Mechanism, q, crank=None):
     """Elastic strain energy of the crank's modes, xi^T Omega^2 xi / 2 [J] (0 if rigid)."""
     if not mechanism.crank_modes:
         return jnp.zeros((), q.dtype)
-    xi = q[mechanism.size - mechanism.crank_modes :]
-    return 0.5 * jnp.sum((crank.omega * xi) ** 2)
+    return 0.5 * jnp.sum((crank.omega * named(mechanism, q)["modes"]) ** 2)
 
 
 def energies(engine: Engine, mechanism: Mechanism, q, qd, crank=None):

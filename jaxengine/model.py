@@ -285,7 +285,7 @@ def _crank_elastic(model: Model, q, qd, c, channels):
     channels: modal coordinates, interface deflections (global x, y), flywheel twist."""
     mech, crank = model.mechanism, model.crank
     n = mech.crank_modes
-    xi_rate = qd[mech.size - n :]
+    xi_rate = dynamics.named(mech, qd)["modes"]
     force = jnp.zeros_like(q).at[mech.size - n :].set(-crank.damping * xi_rate)
     for k in range(n):
         channels[f"crank_mode{k}"] = c["modes"][k]
@@ -305,7 +305,7 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
             states in `extra_names` order (SI).
     """
     mech = model.mechanism
-    c, cd = _coords(model, q), dynamics.unpack(mech, qd, model.crank)
+    c, cd = _coords(model, q), dynamics.named(mech, qd)
     theta = kinematics.cycle_angle(c["phi"], engine.geometry)
     p = gas.cylinder_pressure(theta, model.pressure)
     area = jnp.pi * engine.geometry.bore**2 / 4

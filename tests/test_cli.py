@@ -168,6 +168,11 @@ def test_every_figure_draws_from_synthetic_channels(tmp_path):
         "piston_tilt",
         "flywheel_nodding_velocity",
     ]
+    extra += [  # an elastic crank's deflections
+        f"{node}_deflection_{axis}"
+        for node in ("crankpin", "bearing1", "bearing2", "bearing3", "flywheel")
+        for axis in ("x", "y")
+    ]
     extra += [
         f"bearing{i}_{s}"
         for i in (1, 2, 3)
