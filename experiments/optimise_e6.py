@@ -43,10 +43,13 @@ CTOL = 1e-3
 optimum and the hypercube designs alike."""
 
 
-def check_gradient(pipe, keys, variables, rel_step=1e-3) -> dict:
+def check_gradient(pipe, keys, variables, rel_step=1e-2) -> dict:
     """d(total loss)/dx at the baseline by one reverse pass (the optimiser's compiled
     program, differentiating `keys`) against central differences (step `rel_step` of each
-    variable's box width) of fresh simulations."""
+    variable's box width) of fresh simulations. The step must lift the difference above
+    the periodic solve's noise (~1e-5 J on the total): at 1e-3 of the box (0.02 mm of
+    crank offset) FD of the crank offset was off by 1e-2 (-26.63 vs -26.93 J/m); at 1e-2
+    it agreed to 5e-4."""
     engine = pipe.engine
     _, jac, _ = pipe.jacobian(pipe.p0, keys=keys)
     out = {}

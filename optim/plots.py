@@ -39,7 +39,8 @@ def history_figures(history: list[dict], folder) -> list[Path]:
     a = folder / "optimise_history.png"
     fig.savefig(a, dpi=100)
     plt.close(fig)
-    vkeys = [k for k in history[0] if k.rsplit("_", 1)[-1] in ("mm", "um", "rel")]
+    names = [k[len("x_") :] for k in history[0] if k.startswith("x_")]  # varied parameters
+    vkeys = [k for k in history[0] if k.rsplit("_", 1)[0] in names]  # their display columns
     fig, axes = plt.subplots(len(vkeys), 1, figsize=(7, 2.2 * len(vkeys) + 0.5), sharex=True)
     for ax, k in zip(np.atleast_1d(axes), vkeys, strict=True):
         ax.plot(steps, [r[k] for r in history], "o-")
