@@ -50,7 +50,7 @@ def test_kept_modes_are_the_full_models_free_free_modes(engine, modes, fe):
 def test_modes_are_orthonormal_and_carry_no_rigid_motion(engine, fe):
     crank = engine.crankshaft
     lam, phi = flex.free_free_modes(
-        fe.stiffness, fe.mass, fe.interface_dofs, fe.nodes, crank.modes, 16
+        fe.stiffness, fe.mass, fe.interface_dofs, fe.nodes, crank.modes, crank.fixed_interface_modes
     )
     phi, mass = np.asarray(phi), np.asarray(fe.mass)
     rigid = np.asarray(beam.rigid_body_modes(fe.nodes, jnp.zeros(3)))
@@ -65,7 +65,7 @@ def test_rotating_frame_energy_is_the_fe_velocity_fields(engine, modes, fe):
     """T_el = (1/2) V^T M V - (1/2) w^2 R_z^T M R_z for V = w (R_z + A Phi xi) + Phi xi'."""
     crank = engine.crankshaft
     _, phi = flex.free_free_modes(
-        fe.stiffness, fe.mass, fe.interface_dofs, fe.nodes, crank.modes, 16
+        fe.stiffness, fe.mass, fe.interface_dofs, fe.nodes, crank.modes, crank.fixed_interface_modes
     )
     rz = beam.rigid_body_modes(fe.nodes, jnp.zeros(3))[:, 5]
     rng = np.random.default_rng(0)
