@@ -20,6 +20,9 @@ Coordinates (SI), in this order; which ones are active is a static `Mechanism`:
     ax, ay   crank axis tilts about x and y, rad (small)
     crank_mode0, ...  elastic modal coordinates of the crankshaft, m sqrt(kg)
              (mass-normalised free-free modes in the body frame, `elastic.flex`)
+    rod_stretch, rod_mode0, ...  elastic coordinates of the connecting rod in its chord
+             frame, m (chord stretch; pinned-pinned modes scaled to a unit largest lateral
+             displacement, `elastic.flex.RodModes`)
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .elastic.flex import CrankModes
+from .elastic.flex import CrankModes, RodModes
 from .params import Engine
 
 GRAVITY = 9.80665  # m/s^2, along -y
@@ -52,6 +55,8 @@ class Mechanism(eqx.Module):
             cycle and the solve stalls there (measured; see docs/validation.md).
         crank_modes: elastic modes of the crankshaft (0: rigid crank); their shapes and
             frequencies (`elastic.flex.CrankModes`) come with the model.
+        elastic_rod: the connecting rod's chord stretch and `rod_modes` pinned-pinned
+            modes (`elastic.flex.RodModes`, with the model); False: rigid rod.
     """
 
     secondary_motion: bool = eqx.field(static=True, default=False)
@@ -59,6 +64,8 @@ class Mechanism(eqx.Module):
     conjunctions: bool = eqx.field(static=True, default=False)
     skirt_friction_moment: bool = eqx.field(static=True, default=False)
     crank_modes: int = eqx.field(static=True, default=0)
+    elastic_rod: bool = eqx.field(static=True, default=False)
+    rod_modes: int = eqx.field(static=True, default=0)
 
     @property
     def coordinates(self) -> tuple[str, ...]:
@@ -68,21 +75,43 @@ class Mechanism(eqx.Module):
         if self.journal_motion:
             names += ["jx", "jy", "ax", "ay"]
         names += [f"crank_mode{k}" for k in range(self.crank_modes)]
+        if self.elastic_rod:
+            names += ["rod_stretch"] + [f"rod_mode{k}" for k in range(self.rod_modes)]
         return tuple(names)
 
     @property
     def size(self) -> int:
         return len(self.coordinates)
 
+    @property
+    def rod_size(self) -> int:
+        """Elastic coordinates of the rod (stretch + modes; 0 for a rigid rod)."""
+        return 1 + self.rod_modes if self.elastic_rod else 0
+
+    @property
+    def n_rigid(self) -> int:
+        """Rigid-body coordinates (phi first); the crank's modes follow, then the rod's."""
+        return self.size - self.crank_modes - self.rod_size
+
+    @property
+    def crank_slice(self) -> slice:
+        return slice(self.n_rigid, self.n_rigid + self.crank_modes)
+
+    @property
+    def rod_slice(self) -> slice:
+        return slice(self.size - self.rod_size, self.size)
+
 
 def named(mechanism: Mechanism, v: jax.Array) -> dict:
-    """Named entries of a coordinate (or rate) vector, inactive ones 0, and the modal
-    part as `modes` (empty for a rigid crank). No deflections: see `unpack`."""
+    """Named entries of a coordinate (or rate) vector, inactive ones 0; the crank's
+    modal part as `modes` and the rod's elastic part as `rod` (empty when rigid), its
+    stretch also as `rod_stretch` (0 when rigid). No deflections: see `unpack`."""
     values = dict.fromkeys(ALL_COORDINATES, jnp.zeros((), v.dtype))
-    rigid = mechanism.size - mechanism.crank_modes
-    for i, name in enumerate(mechanism.coordinates[:rigid]):
+    for i, name in enumerate(mechanism.coordinates[: mechanism.n_rigid]):
         values[name] = v[i]
-    values["modes"] = v[rigid:]
+    values["modes"] = v[mechanism.crank_slice]
+    values["rod"] = v[mechanism.rod_slice]
+    values["rod_stretch"] = values["rod"][0] if mechanism.elastic_rod else jnp.zeros((), v.dtype)
     return values
 
 
@@ -146,8 +175,9 @@ def drive_direction(mechanism: Mechanism, crank: CrankModes | None, dtype=jnp.fl
     """d(flywheel rotation)/dq: where a torque on the flywheel (the dynamometer's) acts,
     e_phi plus the flywheel's twist per modal coordinate; its speed is this . q'."""
     out = jnp.zeros(mechanism.size, dtype).at[0].set(1.0)
-    n = mechanism.crank_modes
-    return out.at[mechanism.size - n :].set(crank.shapes[4, 5]) if n else out
+    if mechanism.crank_modes:
+        out = out.at[mechanism.crank_slice].set(crank.shapes[4, 5])
+    return out
 
 
 def flywheel_tilt(c: dict) -> jax.Array:
@@ -155,14 +185,19 @@ def flywheel_tilt(c: dict) -> jax.Array:
     return c["ax"] + c["elastic_tilt"][4, 0]
 
 
+def rod_chord(engine: Engine, c: dict) -> jax.Array:
+    """Length of the rod's chord, big-end to small-end centre [m]: l + stretch."""
+    return engine.geometry.conrod_length + c["rod_stretch"]
+
+
 def gudgeon_pin(engine: Engine, c: dict) -> jax.Array:
     """Gudgeon pin centre (x, y), m: x from the piston's lateral position and pin offset,
-    y from the conrod length constraint |pin - crankpin| = l (closed form, upper branch)."""
+    y from the rod constraint |pin - crankpin| = chord (closed form, upper branch)."""
     g = engine.geometry
     cp = crankpin(engine, c)
     x_pin = c["lateral"] + g.pin_offset
     dx = x_pin - cp[0]
-    return jnp.stack([x_pin, cp[1] + jnp.sqrt(g.conrod_length**2 - dx**2)])
+    return jnp.stack([x_pin, cp[1] + jnp.sqrt(rod_chord(engine, c) ** 2 - dx**2)])
 
 
 def conrod_angle(engine: Engine, c: dict) -> jax.Array:
@@ -194,7 +229,8 @@ def _point_coordinates(engine: Engine, mechanism: Mechanism, q, crank=None):
     m = engine.masses
     c = unpack(mechanism, q, crank)
     cp, pin = crankpin(engine, c), gudgeon_pin(engine, c)
-    rod_cg = cp + (m.conrod_cg_from_big_end / engine.geometry.conrod_length) * (pin - cp)
+    # the rigid rod rides the chord frame: its mass centre a fixed distance from the big end
+    rod_cg = cp + (m.conrod_cg_from_big_end / rod_chord(engine, c)) * (pin - cp)
     piston_cg = piston_point(engine, c, -m.piston_cg_below_pin)
     return jnp.concatenate(
         [
@@ -254,26 +290,61 @@ def _rotor_kinetic(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
     return rigid + elastic
 
 
-def strain_energy(mechanism: Mechanism, q, crank=None):
-    """Elastic strain energy of the crank's modes, xi^T Omega^2 xi / 2 [J] (0 if rigid)."""
+def _rod_kinetic(
+    engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod: RodModes | None = None
+):
+    """Kinetic energy of the rod's elastic field beyond its rigid chord-frame motion [J]
+    (`elastic.flex.RodModes`: dT = V^T (theta' C1 s + C2 s') + s'^T M_s s'/2
+    + theta' s'^T G s + theta'^2 s^T S s/2, V the frame's body-axis velocity); 0 if rigid."""
+    if not mechanism.elastic_rod:
+        return jnp.zeros((), q.dtype)
+
+    def frame(q):
+        c = unpack(mechanism, q, crank)
+        return crankpin(engine, c), conrod_angle(engine, c)
+
+    (_, theta), (big_end_velocity, theta_rate) = jax.jvp(frame, (q,), (qd,))
+    v = jnp.concatenate([_rot(-theta, big_end_velocity), jnp.atleast_1d(theta_rate)])
+    s, s_rate = named(mechanism, q)["rod"], named(mechanism, qd)["rod"]
+    coupling = v @ (theta_rate * (rod.spin_coupling @ s) + rod.frame_coupling @ s_rate)
+    own = 0.5 * s_rate @ rod.mass @ s_rate + theta_rate * (s_rate @ rod.coriolis @ s)
+    return coupling + own + 0.5 * theta_rate**2 * (s @ rod.softening @ s)
+
+
+def crank_strain_energy(mechanism: Mechanism, q, crank=None):
+    """Strain energy of the crank's modes, xi^T Omega^2 xi / 2 [J] (0 if rigid)."""
     if not mechanism.crank_modes:
         return jnp.zeros((), q.dtype)
     return 0.5 * jnp.sum((crank.omega * named(mechanism, q)["modes"]) ** 2)
 
 
-def energies(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
+def rod_strain_energy(mechanism: Mechanism, q, rod: RodModes | None = None):
+    """Strain energy of the rod's coordinates, s^T K_s s / 2 [J] (0 if rigid)."""
+    if not mechanism.elastic_rod:
+        return jnp.zeros((), q.dtype)
+    return 0.5 * jnp.sum(rod.stiffness * named(mechanism, q)["rod"] ** 2)
+
+
+def strain_energy(mechanism: Mechanism, q, crank=None, rod=None):
+    """Elastic strain energy of crank and rod [J] (0 for rigid bodies)."""
+    return crank_strain_energy(mechanism, q, crank) + rod_strain_energy(mechanism, q, rod)
+
+
+def energies(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=None):
     """Total kinetic and potential (gravity + strain) energy of the mechanism, J."""
     r, v = jax.jvp(lambda q: _point_coordinates(engine, mechanism, q, crank), (q,), (qd,))
     w = _point_weights(engine)
     kinetic = 0.5 * jnp.sum(w * v**2) + _rotor_kinetic(engine, mechanism, q, qd, crank)
+    kinetic = kinetic + _rod_kinetic(engine, mechanism, q, qd, crank, rod)
     potential = GRAVITY * jnp.sum(jnp.where(_HEIGHTS, w * r, 0.0))
-    return kinetic, potential + strain_energy(mechanism, q, crank)
+    return kinetic, potential + strain_energy(mechanism, q, crank, rod)
 
 
-def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
+def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=None):
     """Mass matrix M(q) and the conservative right-hand side of seed eq (1).
 
-    With an elastic crank (`crank`: its modes) the strain energy's -dV/dq joins h.
+    With elastic bodies (`crank`, `rod`: their modes) the strain energy's -dV/dq joins h
+    and their elastic kinetic energy joins T_rotor.
     With T = sum_k w_k r_k'^2 / 2 + T_rotor and r = r(q), Lagrange's equations give
     M = J^T W J + d^2 T_rotor/dq'^2 and
     h = -J^T W (J' q') - J^T (g W e_y) + dT_rotor/dq - (d^2 T_rotor/dq' dq) q',
@@ -295,13 +366,14 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
     h = -jac.T @ (w * convective + weight)
 
     def rotor(q, qd):
-        return _rotor_kinetic(engine, mechanism, q, qd, crank)
+        rigid_rotor = _rotor_kinetic(engine, mechanism, q, qd, crank)
+        return rigid_rotor + _rod_kinetic(engine, mechanism, q, qd, crank, rod)
 
     d_rotor_dqd = jax.grad(rotor, argnums=1)
     mass = mass + jax.jacfwd(d_rotor_dqd, argnums=1)(q, qd)
     _, mixed = jax.jvp(lambda q: d_rotor_dqd(q, qd), (q,), (qd,))
     h = h + jax.grad(rotor, argnums=0)(q, qd) - mixed
-    h = h - jax.grad(lambda q: strain_energy(mechanism, q, crank))(q)
+    h = h - jax.grad(lambda q: strain_energy(mechanism, q, crank, rod))(q)
     return mass, h
 
 
@@ -321,14 +393,15 @@ def coordinate_torque(mechanism: Mechanism, name: str, value, dtype=jnp.float64)
 
 def constraint_residuals(engine: Engine, mechanism: Mechanism, q) -> jax.Array:
     """The joint constraints C(q) of seed eq (1), which the kinematic map satisfies
-    identically: |pin - crankpin| - l (rod), crankpin - (axis + r e_phi) (crank throw)."""
+    identically: |pin - crankpin| - chord (rod), |crankpin - axis| - r (crank throw, rigid
+    crank), pin x - (lateral + pin offset)."""
     c = unpack(mechanism, q)
     cp, pin = crankpin(engine, c), gudgeon_pin(engine, c)
     g = engine.geometry
     throw = cp - crank_axis(engine, c)
     return jnp.stack(
         [
-            jnp.linalg.norm(pin - cp) - g.conrod_length,
+            jnp.linalg.norm(pin - cp) - rod_chord(engine, c),
             jnp.linalg.norm(throw) - g.crank_radius,
             pin[0] - (c["lateral"] + g.pin_offset),
         ]

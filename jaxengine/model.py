@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from . import dynamics, gas, kinematics, tribology
 from .dynamics import Mechanism
-from .elastic.flex import INTERFACE, CrankModes, crank_modes
+from .elastic.flex import INTERFACE, CrankModes, RodModes, crank_modes, rod_modes
 from .params import Engine
 
 DRIVES = ("dynamometer", "prescribed_speed")
@@ -21,12 +21,13 @@ DRIVES = ("dynamometer", "prescribed_speed")
 
 class Model(eqx.Module):
     """Static model structure plus what is precomputed from the engine once per solve:
-    the cylinder-pressure table and, for an elastic crank, its modes."""
+    the cylinder-pressure table and, for elastic bodies, their modes."""
 
     mechanism: Mechanism
     pressure: gas.PressureTable
     drive: str = eqx.field(static=True, default="dynamometer")
     crank: CrankModes | None = None
+    rod: RodModes | None = None
 
 
 def make_model(engine: Engine, mechanism: Mechanism, drive: str = "dynamometer") -> Model:
@@ -39,7 +40,18 @@ def make_model(engine: Engine, mechanism: Mechanism, drive: str = "dynamometer")
         crank = crank_modes(
             engine.crankshaft, engine.geometry.crank_radius, engine.bearings.positions
         )
-    return Model(mechanism=mechanism, pressure=gas.pressure_table(engine), drive=drive, crank=crank)
+    rod = None
+    if mechanism.elastic_rod:
+        if engine.connecting_rod is None or engine.connecting_rod.modes != mechanism.rod_modes:
+            raise ValueError("mechanism.rod_modes must equal engine.connecting_rod.modes")
+        rod = rod_modes(engine.connecting_rod, engine.geometry.conrod_length)
+    return Model(
+        mechanism=mechanism,
+        pressure=gas.pressure_table(engine),
+        drive=drive,
+        crank=crank,
+        rod=rod,
+    )
 
 
 def crown_height(engine: Engine) -> jax.Array:
@@ -68,7 +80,7 @@ def power_names(model: Model) -> tuple[str, ...]:
     `gas` is the gas force's power; the conjunction names carry their friction power
     (negative: dissipated); `film_normal` the power of the films' normal forces on the
     piston and journals (squeeze-film dissipation, part of the energy balance);
-    `elastic_damping` the modal damping's power in an elastic crank.
+    `elastic_damping` the structural damping's power in the elastic crank and rod.
     """
     mech = model.mechanism
     names = ["gas"]
@@ -80,7 +92,7 @@ def power_names(model: Model) -> tuple[str, ...]:
             names += ["bearing1", "bearing2", "bearing3"]
     if mech.secondary_motion or mech.journal_motion:
         names.append("film_normal")
-    if mech.crank_modes:
+    if mech.crank_modes or mech.elastic_rod:
         names.append("elastic_damping")
     return tuple(names)
 
@@ -284,16 +296,31 @@ def _crank_elastic(model: Model, q, qd, c, channels):
     """The elastic crank's modal damping force (-2 zeta omega xi' on each mode) and its
     channels: modal coordinates, interface deflections (global x, y), flywheel twist."""
     mech, crank = model.mechanism, model.crank
-    n = mech.crank_modes
     xi_rate = dynamics.named(mech, qd)["modes"]
-    force = jnp.zeros_like(q).at[mech.size - n :].set(-crank.damping * xi_rate)
-    for k in range(n):
+    force = jnp.zeros_like(q).at[mech.crank_slice].set(-crank.damping * xi_rate)
+    for k in range(mech.crank_modes):
         channels[f"crank_mode{k}"] = c["modes"][k]
     for i, node in enumerate(INTERFACE):
         channels[f"{node}_deflection_x"] = c["elastic_xy"][i, 0]
         channels[f"{node}_deflection_y"] = c["elastic_xy"][i, 1]
     channels["flywheel_twist"] = c["elastic_twist"][4]
-    channels["crank_strain_energy"] = dynamics.strain_energy(mech, q, crank)
+    channels["crank_strain_energy"] = dynamics.crank_strain_energy(mech, q, crank)
+    return force
+
+
+def _rod_elastic(model: Model, q, qd, c, channels):
+    """The elastic rod's damping force (-c_k s_k' on each coordinate) and its channels:
+    the stretch, the modal coordinates, the largest lateral deflection along the rod and
+    the rod's strain energy."""
+    mech, rod = model.mechanism, model.rod
+    s_rate = dynamics.named(mech, qd)["rod"]
+    force = jnp.zeros_like(q).at[mech.rod_slice].set(-rod.damping * s_rate)
+    channels["rod_stretch"] = c["rod_stretch"]
+    for k in range(mech.rod_modes):
+        channels[f"rod_mode{k}"] = c["rod"][1 + k]
+    lateral = rod.lateral @ c["rod"]
+    channels["rod_bending_deflection"] = lateral[jnp.argmax(jnp.abs(lateral))]
+    channels["rod_strain_energy"] = dynamics.rod_strain_energy(mech, q, rod)
     return force
 
 
@@ -342,10 +369,14 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
         channels["flywheel_nodding_velocity"] = engine.masses.flywheel_radius * tilt_rate
     if mech.secondary_motion or mech.journal_motion:
         powers["film_normal"] = normal_power
+    damping = jnp.zeros_like(q)
     if mech.crank_modes:
-        force = _crank_elastic(model, q, qd, c, channels)
-        powers["elastic_damping"] = jnp.dot(force, qd)
-        q_total = q_total + force
+        damping = damping + _crank_elastic(model, q, qd, c, channels)
+    if mech.elastic_rod:
+        damping = damping + _rod_elastic(model, q, qd, c, channels)
+    if mech.crank_modes or mech.elastic_rod:
+        powers["elastic_damping"] = jnp.dot(damping, qd)
+        q_total = q_total + damping
     return Evaluation(
         generalised_force=q_total,
         extra_rates=jnp.stack(rates) if rates else jnp.zeros((0,), q.dtype),

@@ -14,7 +14,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .elastic.flex import ElasticCrank
+from .elastic.flex import ElasticCrank, ElasticRod
 
 jax.config.update("jax_enable_x64", True)
 
@@ -247,8 +247,9 @@ class Engine(eqx.Module):
     """The whole engine: one pytree of parameter groups (SI units).
 
     `crankshaft` makes the crank elastic (`elastic.flex.ElasticCrank`: its beam
-    geometry and the modes kept); None keeps it rigid. Its rigid-body properties stay
-    those of `masses` either way."""
+    geometry and the modes kept), `connecting_rod` the rod (`elastic.flex.ElasticRod`);
+    None keeps a body rigid. Their rigid-body properties stay those of `masses` either
+    way."""
 
     geometry: Geometry
     masses: Masses
@@ -260,6 +261,7 @@ class Engine(eqx.Module):
     combustion: Combustion
     operating: Operating
     crankshaft: ElasticCrank | None = None  # None: the rigid crank of `masses`
+    connecting_rod: ElasticRod | None = None  # None: the rigid rod of `masses`
 
 
 # name -> (path of attributes in the Engine tree). `stroke` etc. are direct leaves.

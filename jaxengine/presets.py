@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from .elastic.flex import ElasticCrank
+from .elastic.flex import ElasticCrank, ElasticRod
 from .params import (
     Combustion,
     Engine,
@@ -56,7 +56,9 @@ def _balanced_crank_unbalance(
     return -(rod_rotating + reciprocating_fraction * recip) * crank_radius
 
 
-def ricardo_e6(calibrate: bool = True, elastic_crank: bool = False) -> Engine:
+def ricardo_e6(
+    calibrate: bool = True, elastic_crank: bool = False, elastic_rod: bool = False
+) -> Engine:
     """The Ricardo E6 of the paper at 1800 rpm and 40 N m (MODEL.md section 7).
 
     Args:
@@ -66,6 +68,9 @@ def ricardo_e6(calibrate: bool = True, elastic_crank: bool = False) -> Engine:
         elastic_crank: an elastic crankshaft (`elastic.flex.ElasticCrank()`: the beam
             model of `elastic.components` with its (A) dimensions, 6 free-free modes,
             2 % modal damping) instead of the rigid one.
+        elastic_rod: an elastic connecting rod (`elastic.flex.ElasticRod()`: the tapered
+            beam of `elastic.components`, chord stretch + 2 pinned-pinned modes, 2 %
+            damping) instead of the rigid one.
     """
     conrod_length = 240 * _MM  # (A) crank ratio r/l = 0.25, typical of the E6 family
     stroke = 120 * _MM  # paper
@@ -167,6 +172,7 @@ def ricardo_e6(calibrate: bool = True, elastic_crank: bool = False) -> Engine:
         combustion=combustion,
         operating=operating,
         crankshaft=ElasticCrank() if elastic_crank else None,
+        connecting_rod=ElasticRod() if elastic_rod else None,
     )
     if calibrate:
         from .gas import calibrate_heat_release

@@ -123,7 +123,7 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     def mechanical(phi, y):
         _, q_rest, qd, _, _ = layout.split(y)
         q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-        return dynamics.energies(engine, mech, q, qd, model.crank)
+        return dynamics.energies(engine, mech, q, qd, model.crank, model.rod)
 
     t0_kin, t0_pot = mechanical(phi[0], y0)
     t1_kin, t1_pot = mechanical(phi[0] + CYCLE, final)
@@ -141,7 +141,7 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     if "film_normal" in energies:
         losses["film_normal_work"] = -energies["film_normal"]  # squeeze-film dissipation
     if "elastic_damping" in energies:
-        losses["elastic_damping_work"] = -energies["elastic_damping"]  # modal damping
+        losses["elastic_damping_work"] = -energies["elastic_damping"]  # structural damping
     ok = jnp.all(jnp.isfinite(ys))
     stats = {"accepted_steps": n_acc, "rejected_steps": n_rej}
     if residual is not None:

@@ -134,12 +134,14 @@ def setup(engine: Engine, mechanism: Mechanism, drive: str):
 def make_layout(engine: Engine, model: model_lib.Model) -> Layout:
     mech = model.mechanism
     omega0 = engine.operating.speed
-    rigid = mech.coordinates[1 : mech.size - mech.crank_modes]
+    rigid = mech.coordinates[1 : mech.n_rigid]
     q_scale = jnp.asarray([_COORDINATE_SCALES[n](engine) for n in rigid], dtype=jnp.float64)
+    q_scale = q_scale.reshape(-1)
     if mech.crank_modes:  # a modal coordinate that deflects some interface by a clearance
         largest = jnp.max(jnp.abs(model.crank.shapes[:, 0:3, :]), axis=(0, 1))
-        q_scale = jnp.concatenate([q_scale.reshape(-1), engine.bearings.clearance / largest])
-    q_scale = q_scale.reshape(-1)
+        q_scale = jnp.concatenate([q_scale, engine.bearings.clearance / largest])
+    if mech.elastic_rod:  # rod coordinates are deflections [m]: a skirt clearance
+        q_scale = jnp.concatenate([q_scale, jnp.full(mech.rod_size, engine.skirt.clearance)])
     qd_scale = jnp.concatenate([jnp.atleast_1d(omega0), q_scale * omega0])
     extra_scale = jnp.asarray(
         [_EXTRA_SCALES[n](engine) for n in model_lib.extra_names(mech)], dtype=jnp.float64
@@ -174,7 +176,7 @@ def _energy_scales(engine: Engine, names: tuple[str, ...]) -> jax.Array:
 def accelerations(engine: Engine, model: model_lib.Model, t, q, qd, extras):
     """Coordinate accelerations [SI], absorbed drive torque [N m] and the evaluation."""
     mech = model.mechanism
-    mass, h = dynamics.lagrange_terms(engine, mech, q, qd, model.crank)
+    mass, h = dynamics.lagrange_terms(engine, mech, q, qd, model.crank, model.rod)
     ev = model_lib.evaluate(engine, model, t, q, qd, extras)
     rhs = h + ev.generalised_force
     if model.drive == "dynamometer":
@@ -347,9 +349,10 @@ def simulate(
             All three False is the rigid "foundation" model.
         skirt_friction_moment: apply skirt friction at the skirt surface (its tilting
             moment about the pin) rather than on the piston axis (see `Mechanism`).
-        elastic: model the engine's elastic crankshaft (`engine.crankshaft`, Craig–Bampton
-            modes) where it has one; it needs the journal motion (the bearings carry the
-            crank), so without journal motion the crank is rigid. False: rigid crank.
+        elastic: model the engine's elastic bodies where it has them: the crankshaft
+            (`engine.crankshaft`, Craig–Bampton modes; it needs the journal motion, the
+            bearings carry the crank, so without journal motion the crank is rigid) and
+            the connecting rod (`engine.connecting_rod`). False: rigid bodies.
         rtol, atol: tolerances on the scaled state (order-one variables). At the
             default 1e-6 the coupled E6's total friction is within 3e-6 of its value at
             1e-7 (docs/validation.md).
@@ -377,6 +380,10 @@ def simulate(
         skirt_friction_moment=skirt_friction_moment,
         crank_modes=engine.crankshaft.modes
         if elastic and journal_motion and engine.crankshaft is not None
+        else 0,
+        elastic_rod=elastic and engine.connecting_rod is not None,
+        rod_modes=engine.connecting_rod.modes
+        if elastic and engine.connecting_rod is not None
         else 0,
     )
     numerics = Numerics(
@@ -481,7 +488,12 @@ def diagnose(engine: Engine, mechanism: Mechanism, drive: str, phi, y) -> str:
     k = int(np.argmax(rates))
     name = names[periodic][k]
     base = name.removesuffix("_rate")
-    owner = "elastic crankshaft" if base.startswith("crank_mode") else _STATE_OWNERS[base]
+    if base.startswith("crank_mode"):
+        owner = "elastic crankshaft"
+    elif base.startswith("rod_"):
+        owner = "elastic connecting rod"
+    else:
+        owner = _STATE_OWNERS[base]
     films = []
     for key, label in (
         ("ring_film", "ring film"),

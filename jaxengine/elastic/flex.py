@@ -148,3 +148,159 @@ def crank_modes(crank: ElasticCrank, crank_radius, bearing_positions) -> CrankMo
         centrifugal=a_phi.T @ fe.mass @ spin_rigid,
         softening=a_phi.T @ fe.mass @ a_phi,
     )
+
+
+# --- the elastic connecting rod ------------------------------------------------------
+
+ROD_INTERFACE = ("big_end", "small_end")
+"""Interface nodes of the connecting rod (its first and last beam node)."""
+
+_IN_PLANE = np.array([0, 1, 5])  # u_x, u_y, theta_z of a node: the mechanism's plane
+
+
+class ElasticRod(eqx.Module):
+    """An elastic connecting rod: its beam geometry and what of its modes to keep.
+
+    The rod moves in the chord frame: the line from the big-end centre (on the crankpin)
+    to the small-end centre (on the gudgeon pin). Its elastic coordinates are the chord's
+    stretch (the Craig–Bampton constraint mode of the small end's axial translation) and
+    the lowest `modes` fixed-interface modes with both ends held on the chord: pinned-pinned
+    bending in the plane of the mechanism (the ends are free to rotate on their pins).
+    The rod length of `geometry` is replaced by the engine's conrod length (`rod_modes`).
+
+    Attributes:
+        geometry: beam dimensions [SI] (defaults marked (A) in `components`).
+        damping_ratio: damping ratio of every elastic coordinate [-] (A: 2 %).
+        stiffness_scale: factor on the beam stiffness [-]; a large value tends to the
+            rigid rod (the stiff-limit check).
+        modes: static, pinned-pinned modes kept besides the stretch.
+    """
+
+    geometry: components.ConrodGeometry = components.ConrodGeometry()
+    damping_ratio: jax.Array = eqx.field(default=0.02, converter=jnp.asarray)
+    stiffness_scale: jax.Array = eqx.field(default=1.0, converter=jnp.asarray)
+    modes: int = eqx.field(default=2, static=True)
+
+
+class RodModes(eqx.Module):
+    """The rod's elastic coordinates s = (stretch, pinned-pinned modes) in its chord frame.
+
+    The in-plane nodal field of the rod (body frame: y along the chord from the big end,
+    x across it) is u = R3 V + Psi s, with R3 the rigid fields of the frame (translations
+    x, y and the rotation about the big end) and Psi the elastic shapes (stretch: unit
+    axial displacement of the small end; each mode normalised to a unit largest lateral
+    displacement), so every coordinate is in metres. With V = (R^T v_big_end, theta') the
+    frame's velocity in body axes and A the e_z x on nodal translations, the FE kinetic
+    energy beyond the rigid rod's is
+
+        dT = V^T (theta' C1 s + C2 s') + s'^T M_s s' / 2 + theta' s'^T G s
+             + theta'^2 s^T S s / 2,
+
+    C1 = R3^T M A Psi, C2 = R3^T M Psi, M_s = Psi^T M Psi, G = Psi^T M A Psi,
+    S = (A Psi)^T M A Psi; strain energy s^T K_s s / 2 with K_s = Psi^T K Psi diagonal
+    (Craig–Bampton constraint and fixed-interface modes are K-orthogonal).
+
+    Attributes:
+        stiffness: diagonal of K_s [N/m], shape (m,) (entry 0: the axial stiffness).
+        mass: M_s [kg], shape (m, m).
+        damping: viscous coefficients 2 zeta sqrt(K_s,kk M_s,kk) [N s/m], shape (m,).
+        frame_coupling: C2 [kg; kg m], shape (3, m); spin_coupling: C1, shape (3, m).
+        coriolis: G [kg], shape (m, m); softening: S [kg], shape (m, m).
+        omega: sqrt(K_s,kk / M_s,kk) [rad/s], shape (m,): the pinned-pinned frequencies
+            (entry 0: the stretch on the rod's own mass).
+        stations: axial positions of the beam nodes [m], shape (n_nodes,).
+        shapes: Psi per node: (u_x [-], u_y [-], theta_z [rad/m]) per unit coordinate,
+            shape (n_nodes, 3, m) (u_x, u_y zero at both ends except the stretch's u_y).
+    """
+
+    stiffness: jax.Array
+    mass: jax.Array
+    damping: jax.Array
+    frame_coupling: jax.Array
+    spin_coupling: jax.Array
+    coriolis: jax.Array
+    softening: jax.Array
+    omega: jax.Array
+    stations: jax.Array
+    shapes: jax.Array
+
+    @property
+    def size(self) -> int:
+        return self.stiffness.shape[0]
+
+    @property
+    def lateral(self) -> jax.Array:
+        """Lateral (x) displacement of each node per unit coordinate, (n_nodes, m)."""
+        return self.shapes[:, 0, :]
+
+
+def rod_fe(rod: ElasticRod, conrod_length) -> components.FEComponent:
+    """The connecting rod's beam model with the engine's conrod length."""
+    geometry = eqx.tree_at(lambda g: g.length, rod.geometry, jnp.asarray(conrod_length))
+    return components.conrod(geometry)
+
+
+def in_plane(fe: components.FEComponent):
+    """(K, M, node y [m]) of the rod's in-plane DOFs (u_x, u_y, theta_z per node, node by
+    node); a straight rod's in-plane and out-of-plane fields are uncoupled."""
+    n = fe.nodes.shape[0]
+    dofs = (beam.DOFS_PER_NODE * np.arange(n)[:, None] + _IN_PLANE).reshape(-1)
+    return fe.stiffness[np.ix_(dofs, dofs)], fe.mass[np.ix_(dofs, dofs)], fe.nodes[:, 1]
+
+
+def _chord_frame_fields(stations):
+    """R3: in-plane rigid fields of the chord frame (x, y, rotation about the big end),
+    shape (3 n_nodes, 3)."""
+    n = stations.shape[0]
+    one, zero = jnp.ones(n), jnp.zeros(n)
+    fields = [
+        jnp.stack([one, zero, zero], axis=1),
+        jnp.stack([zero, one, zero], axis=1),
+        jnp.stack([-stations, zero, one], axis=1),
+    ]
+    return jnp.stack([f.reshape(-1) for f in fields], axis=1)
+
+
+def _in_plane_spin(field):
+    """e_z x (nodal translation) for every column of an in-plane field; rotations -> 0."""
+    n = field.shape[0] // 3
+    u = field.reshape(n, 3, -1)
+    out = jnp.zeros_like(u).at[:, 0].set(-u[:, 1]).at[:, 1].set(u[:, 0])
+    return out.reshape(field.shape)
+
+
+def rod_modes(rod: ElasticRod, conrod_length) -> RodModes:
+    """The rod's chord-frame coordinates and their coefficients (`RodModes`).
+
+    Craig–Bampton on the in-plane beam model with the four end translations as the
+    interface: the small end's axial constraint mode is the stretch (the other three are
+    the frame's rigid motion), the fixed-interface modes are the pinned-pinned ones.
+    """
+    fe = rod_fe(rod, conrod_length)
+    stiffness, mass, stations = in_plane(fe)
+    stiffness = rod.stiffness_scale * stiffness
+    last = 3 * (stations.shape[0] - 1)
+    boundary = (0, 1, last, last + 1)  # big end u_x, u_y; small end u_x, u_y
+    reduced = craig_bampton(stiffness, mass, boundary, rod.modes)
+    bending = reduced.transformation[:, 4:]
+    n = stations.shape[0]
+    largest = jnp.max(jnp.abs(bending.reshape(n, 3, -1)[:, 0:2]), axis=(0, 1))
+    psi = jnp.concatenate([reduced.transformation[:, 3:4], bending / largest], axis=1)
+    a_psi = _in_plane_spin(psi)
+    frame = _chord_frame_fields(stations)
+    k_s = jnp.diag(psi.T @ stiffness @ psi)
+    m_s = psi.T @ mass @ psi
+    m_s = 0.5 * (m_s + m_s.T)
+    omega = jnp.sqrt(k_s / jnp.diag(m_s))
+    return RodModes(
+        stiffness=k_s,
+        mass=m_s,
+        damping=2.0 * rod.damping_ratio * omega * jnp.diag(m_s),
+        frame_coupling=frame.T @ mass @ psi,
+        spin_coupling=frame.T @ mass @ a_psi,
+        coriolis=psi.T @ mass @ a_psi,
+        softening=a_psi.T @ mass @ a_psi,
+        omega=omega,
+        stations=stations,
+        shapes=psi.reshape(n, 3, -1),
+    )
