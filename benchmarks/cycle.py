@@ -5,8 +5,10 @@ Not a timed test: run it by hand, e.g.
 
     .venv/bin/python benchmarks/cycle.py --model coupled --cycles 3 --periodic --gradient
 
-It prints one line per model (foundation, coupled, and coupled-elastic: the coupled model
-with the elastic crankshaft of `presets.ricardo_e6(elastic_crank=True)`): the first call (compile + run) and then the mean wall time
+It prints one line per model (foundation; coupled; coupled-elastic-crank, -rod and -both: the
+coupled model with the elastic crankshaft and/or connecting rod of
+`presets.ricardo_e6(elastic_crank=..., elastic_rod=...)`, `--crank-modes` of the crank's
+modes kept): the first call (compile + run) and then the mean wall time
 of the cycles that follow, with the accepted and rejected steps of the kept cycle and the
 energy terms; with --periodic the periodic orbit (first call and a second, warm call) and
 its shooting iterations; with --gradient `jax.grad` of the periodic total friction with
@@ -18,21 +20,43 @@ depend on the machine; the script records what it ran on.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
 import time
 
+import equinox as eqx
 import jax
 
 import jaxengine as je
 
+_COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 MODELS = {
     "foundation": dict(secondary_motion=False, journal_motion=False, conjunctions=False),
-    "coupled": dict(secondary_motion=True, journal_motion=True, conjunctions=True),
-    "coupled-elastic": dict(secondary_motion=True, journal_motion=True, conjunctions=True),
+    "coupled": _COUPLED,
+    "coupled-elastic-crank": _COUPLED,
+    "coupled-elastic-rod": _COUPLED,
+    "coupled-elastic-both": _COUPLED,
 }
-"""Model name -> simulate options; "coupled-elastic" runs the E6 with its elastic crank."""
+"""Model name -> simulate options; the elastic ones differ in the engine (`ELASTIC`)."""
+
+ELASTIC = {
+    "coupled-elastic-crank": (True, False),
+    "coupled-elastic-rod": (False, True),
+    "coupled-elastic-both": (True, True),
+}
+"""Model name -> (elastic crank, elastic rod) of the preset."""
+
+
+def engine_for(model: str, crank_modes: int | None = None):
+    """The E6 preset with the model's elastic bodies (`crank_modes` of the crank's modes)."""
+    crank, rod = ELASTIC.get(model, (False, False))
+    engine = je.presets.ricardo_e6(elastic_crank=crank, elastic_rod=rod)
+    if crank and crank_modes is not None:
+        crankshaft = dataclasses.replace(engine.crankshaft, modes=crank_modes)
+        engine = eqx.tree_at(lambda e: e.crankshaft, engine, crankshaft)
+    return engine
 
 
 GRADIENT_PARAMS = ("crank_offset", "skirt_clearance", "bearing_clearance", "ring_tension")
@@ -76,8 +100,15 @@ def gradient(engine, options: dict, warm_solve_s: float) -> dict:
     }
 
 
-def run(model: str, cycles: int, rtol: float, with_periodic=False, with_gradient=False) -> dict:
-    engine = je.presets.ricardo_e6(elastic_crank=model == "coupled-elastic")
+def run(
+    model: str,
+    cycles: int,
+    rtol: float,
+    with_periodic=False,
+    with_gradient=False,
+    crank_modes: int | None = None,
+) -> dict:
+    engine = engine_for(model, crank_modes)
     options = dict(MODELS[model], rtol=rtol, atol=rtol, throw=False)
     t0 = time.perf_counter()
     first = je.simulate(engine, cycles=1, **options)
@@ -89,6 +120,8 @@ def run(model: str, cycles: int, rtol: float, with_periodic=False, with_gradient
     per_cycle = (time.perf_counter() - t0) / cycles
     row = {
         "model": model,
+        "crank_modes": engine.crankshaft.modes if engine.crankshaft is not None else 0,
+        "rod_coordinates": 1 + engine.connecting_rod.modes if engine.connecting_rod else 0,
         "rtol": rtol,
         "first_call_s (compile + 1 cycle)": round(first_s, 2),
         "wall_s_per_cycle": round(per_cycle, 3),
@@ -113,6 +146,13 @@ def main() -> None:
     parser.add_argument("--periodic", action="store_true", help="also time the periodic orbit")
     parser.add_argument("--gradient", action="store_true", help="also time jax.grad of it")
     parser.add_argument("--json", default=None, help="also write the rows to this file")
+    parser.add_argument(
+        "--crank-modes",
+        type=int,
+        nargs="*",
+        default=None,
+        help="elastic crank models: run once per number of crank modes (default: preset's 6)",
+    )
     args = parser.parse_args()
     machine = {
         "cpu": platform.processor() or platform.machine(),
@@ -123,8 +163,10 @@ def main() -> None:
     print(json.dumps(machine))
     rows = []
     for model in MODELS if args.model == "all" else [args.model]:
-        rows.append(run(model, args.cycles, args.rtol, args.periodic, args.gradient))
-        print(json.dumps(rows[-1]), flush=True)
+        counts = args.crank_modes if args.crank_modes and ELASTIC.get(model, (0,))[0] else [None]
+        for n in counts:
+            rows.append(run(model, args.cycles, args.rtol, args.periodic, args.gradient, n))
+            print(json.dumps(rows[-1]), flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"machine": machine, "rows": rows}, f, indent=2)

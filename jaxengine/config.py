@@ -1,8 +1,9 @@
 """TOML engine files and `--set` values: engineers' units in, SI `Engine` out.
 
 A file has one section per `Engine` group (`[geometry]`, `[masses]`, ... `[operating]`)
-and one key per leaf with its unit appended (`bore_mm = 75`, see `units.FIELDS`). Keys a
-file leaves out come from a base engine. Everything is checked before anything is
+and one key per leaf with its unit appended (`bore_mm = 75`, see `units.FIELDS`); the
+optional `[crankshaft]` and `[connecting_rod]` make those bodies elastic (`body_fields`).
+Keys a file leaves out come from a base engine. Everything is checked before anything is
 compiled; every problem is a `ConfigError` whose message is one line naming the key, the
 value and unit, and the allowed range.
 
@@ -18,12 +19,14 @@ import tomllib
 from decimal import Decimal
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import tomli_w
 
+from . import body_fields, units
 from .params import _PARAM_PATHS, Engine
-from .units import FIELDS, GROUPS, ConfigError, Field, check_field, to_si, to_toml, validate
+from .units import FIELDS, GROUPS, ConfigError, Field, check_field, to_si, to_toml
 
 __all__ = [
     "DESIGN_PARAM_UNITS",
@@ -45,6 +48,8 @@ _HEADER = """\
 # give only some keys, the rest come from the base engine (the Ricardo E6 preset).
 # combustion.measured_pressure_bar = [] selects the Wiebe model; a list (or
 # measured_pressure_csv = "trace.csv") is a measured trace over crank angle [-360, 360) deg.
+# [crankshaft] and [connecting_rod]: elastic = true gives that body its beam model reduced
+# by Craig-Bampton (dimensions assumed where the paper is silent); false keeps it rigid.
 
 """
 
@@ -154,18 +159,25 @@ def _csv_trace(raw, folder: Path | None, prefix: str):
         raise ConfigError(f"{prefix}{key} = {raw!r}: {first}", key) from exc
 
 
+SECTIONS = GROUPS + tuple(body_fields.BODIES)
+"""Every TOML section: the Engine groups, then the elastic bodies."""
+
+
 def _overrides(doc: dict, folder: Path | None, prefix: str) -> dict[tuple[str, str], object]:
-    """(group, field) -> SI value for every key of a parsed TOML document."""
+    """(group, field) -> SI value for every key of a parsed TOML document's engine
+    sections (the body sections are read by `body_fields`)."""
     out: dict[tuple[str, str], object] = {}
     for section, table in doc.items():
         if not isinstance(table, dict):
             home = [f.group for f in FIELDS.values() if f.key == section]
-            fix = f"write it under [{home[0]}]" if home else f"sections: {', '.join(GROUPS)}"
+            fix = f"write it under [{home[0]}]" if home else f"sections: {', '.join(SECTIONS)}"
             raise ConfigError(f"{prefix}{section}: a key outside any section; {fix}", section)
+        if section in body_fields.BODIES:
+            continue
         if section not in GROUPS:
             raise ConfigError(
-                f"{prefix}[{section}]: unknown section{_hint(section, GROUPS)}; "
-                f"sections: {', '.join(GROUPS)}",
+                f"{prefix}[{section}]: unknown section{_hint(section, SECTIONS)}; "
+                f"sections: {', '.join(SECTIONS)}",
                 section,
             )
         if section == "combustion" and _CSV_KEY in table:
@@ -183,15 +195,26 @@ def _overrides(doc: dict, folder: Path | None, prefix: str) -> dict[tuple[str, s
     return out
 
 
-def _build(base: Engine, overrides: dict[tuple[str, str], object]) -> Engine:
-    """`base` with the given leaves replaced (each group rebuilt through its converters)."""
+def _build(base: Engine, overrides: dict[tuple[str, str], object], bodies: dict) -> Engine:
+    """`base` with the given leaves replaced (each group rebuilt through its converters)
+    and the elastic bodies of `bodies` (section -> body or None) set."""
     groups = {}
     for group in GROUPS:
         old = getattr(base, group)
         kwargs = {f.name: getattr(old, f.name) for f in dataclasses.fields(old)}
         kwargs.update({name: v for (g, name), v in overrides.items() if g == group})
         groups[group] = type(old)(**kwargs)
+    for section in body_fields.BODIES:
+        groups[section] = bodies.get(section, getattr(base, section))
     return type(base)(**groups)
+
+
+def validate(engine: Engine, prefix: str = "") -> None:
+    """Check every leaf of `engine`, its elastic bodies' included, against its range and
+    the assembly conditions (`units.validate`); silent on traced engines."""
+    units.validate(engine, prefix=prefix)
+    if not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(engine)):
+        body_fields.validate(engine, prefix=prefix)
 
 
 # ---------------------------------------------------------------- load / dump
@@ -226,7 +249,12 @@ def _from_text(text: str, base, calibrate: bool, prefix: str, folder: Path | Non
         from .presets import ricardo_e6
 
         base = ricardo_e6(calibrate=False)
-    engine = _build(base, overrides)
+    bodies = {
+        section: body_fields.from_table(section, doc[section], getattr(base, section), prefix)
+        for section in body_fields.BODIES
+        if section in doc
+    }
+    engine = _build(base, overrides, bodies)
     validate(engine, prefix=prefix)
     given_heat = ("combustion", "heat_release") in overrides
     if calibrate and not given_heat:
@@ -293,6 +321,8 @@ def dumps(engine: Engine) -> str:
             doc[field.group][field.key] = [to_toml(float(x), field.unit) for x in v]
         else:
             doc[field.group][field.key] = to_toml(float(v), field.unit)
+    for section in body_fields.BODIES:
+        doc[section] = body_fields.to_table(section, getattr(engine, section))
     return _HEADER + tomli_w.dumps(doc)
 
 

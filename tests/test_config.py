@@ -296,3 +296,63 @@ def test_parse_set_errors(item, needles):
     assert "\n" not in message
     for needle in needles:
         assert needle in message, message
+
+
+def _leaves_equal(a, b) -> bool:
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    same_tree = jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    return same_tree and all(
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True)
+    )
+
+
+def test_elastic_bodies_round_trip_exactly_whatever_the_base(tmp_path):
+    elastic = je.presets.ricardo_e6(calibrate=False, elastic_crank=True, elastic_rod=True)
+    elastic = eqx.tree_at(
+        lambda e: (e.crankshaft.geometry.web_thickness, e.connecting_rod.geometry.width),
+        elastic,
+        (jnp.asarray(19.1e-3), jnp.asarray(14.2e-3)),
+    )
+    path = tmp_path / "elastic.toml"
+    dump(elastic, path)
+    assert _leaves_equal(load(path, calibrate=False), elastic)
+    rigid = je.presets.ricardo_e6(calibrate=False)
+    back = loads(dumps(rigid), base=elastic, calibrate=False)  # elastic = false wins
+    assert back.crankshaft is None and back.connecting_rod is None
+    assert _leaves_equal(back, rigid)
+
+
+def test_body_section_keeps_base_values_and_statics():
+    engine = loads("[connecting_rod]\nmodes = 3\nwidth_mm = 14\n", calibrate=False)
+    assert engine.crankshaft is None
+    assert engine.connecting_rod.modes == 3
+    assert float(engine.connecting_rod.geometry.width) == 14e-3
+    assert float(engine.connecting_rod.geometry.big_end_depth) == 24e-3  # the default
+
+
+@pytest.mark.parametrize(
+    "text, needles",
+    [
+        ("[crankshaft]\nweb_thickness_mm = -1", ["crankshaft.web_thickness_mm", "0 <"]),
+        ("[crankshaft]\nweb_thicknes_mm = 1", ["unknown key", "web_thickness_mm"]),
+        ("[connecting_rod]\nmodes = 2.5", ["connecting_rod.modes", "whole number"]),
+        ("[connecting_rod]\nmodes = 99", ["connecting_rod.modes", "<= 20"]),
+        ("[crankshaft]\nelastic = false\nmodes = 3", ["elastic = false", "modes"]),
+        ("[crankshft]\nmodes = 3", ["unknown section", "crankshaft"]),
+        ("[connecting_rod]\nbig_end_inertia_kg_m2 = [1e-4]", ["big_end_inertia", "3 numbers"]),
+    ],
+)
+def test_bad_body_input_gives_one_line_config_error(text, needles):
+    with pytest.raises(ConfigError) as info:
+        loads(text, calibrate=False)
+    message = str(info.value)
+    assert "\n" not in message
+    for needle in needles:
+        assert needle in message
+
+
+def test_validate_checks_the_elastic_bodies():
+    engine = je.presets.ricardo_e6(calibrate=False, elastic_rod=True)
+    bad = eqx.tree_at(lambda e: e.connecting_rod.damping_ratio, engine, jnp.asarray(1.5))
+    with pytest.raises(ConfigError, match="connecting_rod.damping_ratio"):
+        validate(bad)
