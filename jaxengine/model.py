@@ -292,9 +292,11 @@ def _bearings(engine: Engine, model, q, qd, omega, channels, powers):
     return total, jnp.dot(normal, qd)
 
 
-def _crank_elastic(model: Model, q, qd, c, channels):
+def _crank_elastic(engine: Engine, model: Model, q, qd, c, channels):
     """The elastic crank's modal damping force (-2 zeta omega xi' on each mode) and its
-    channels: modal coordinates, interface deflections (global x, y), flywheel twist."""
+    channels: modal coordinates, interface deflections (global x, y), flywheel twist, and
+    the crankpin's deflection from the line through main journals 1 and 2 (the throw's
+    own bending, free of the shaft's motion as a whole)."""
     mech, crank = model.mechanism, model.crank
     xi_rate = dynamics.named(mech, qd)["modes"]
     force = jnp.zeros_like(q).at[mech.crank_slice].set(-crank.damping * xi_rate)
@@ -304,6 +306,10 @@ def _crank_elastic(model: Model, q, qd, c, channels):
         channels[f"{node}_deflection_x"] = c["elastic_xy"][i, 0]
         channels[f"{node}_deflection_y"] = c["elastic_xy"][i, 1]
     channels["flywheel_twist"] = c["elastic_twist"][4]
+    z, xy = engine.bearings.positions, c["elastic_xy"]
+    journal_line = xy[0] + (0.0 - z[0]) / (z[1] - z[0]) * (xy[1] - xy[0])  # at the throw z=0
+    channels["crankpin_bending_x"] = xy[3, 0] - journal_line[0]
+    channels["crankpin_bending_y"] = xy[3, 1] - journal_line[1]
     channels["crank_strain_energy"] = dynamics.crank_strain_energy(mech, q, crank)
     return force
 
@@ -371,7 +377,7 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
         powers["film_normal"] = normal_power
     damping = jnp.zeros_like(q)
     if mech.crank_modes:
-        damping = damping + _crank_elastic(model, q, qd, c, channels)
+        damping = damping + _crank_elastic(engine, model, q, qd, c, channels)
     if mech.elastic_rod:
         damping = damping + _rod_elastic(model, q, qd, c, channels)
     if mech.crank_modes or mech.elastic_rod:

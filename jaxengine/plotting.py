@@ -461,12 +461,33 @@ def crank_deflection(result, engine) -> Figure | None:
         items = [
             (f"{n}_deflection_{axis}", n)
             for n in ("crankpin", "bearing1", "bearing2", "bearing3", "flywheel")
-        ]
+        ] + [(f"crankpin_bending_{axis}", "throw")]
         _lines(ax, result, items, scale=1e-6)
         _strokes(ax, names=axis == "x")
         ax.set_ylabel(f"Deflection {axis} [um]")
     axes[0].set_xlabel("")
-    axes[0].set_title("Elastic deflection of the crankshaft (relative to its mean axes)", pad=14)
+    axes[0].set_title(
+        "Elastic deflection of the crankshaft (relative to its mean axes; 'throw': the "
+        "crankpin from the journal 1-2 line)",
+        pad=14,
+        fontsize=10,
+    )
+    return fig
+
+
+def rod_deflection(result, engine) -> Figure | None:
+    """The elastic rod's chord stretch and largest bending deflection against crank angle
+    (elastic rod only)."""
+    if not _has(result, "rod_stretch"):
+        return None
+    fig, axes = _new(2, 1, size=(8.0, 6.0), sharex=True)
+    _lines(axes[0], result, [("rod_stretch", "chord stretch (+: longer)")], scale=1e-6)
+    _lines(axes[1], result, [("rod_bending_deflection", "largest lateral deflection")], scale=1e-6)
+    for ax, label in zip(axes, ("Stretch [um]", "Bending [um]"), strict=True):
+        _strokes(ax, names=ax is axes[0])
+        ax.set_ylabel(label)
+    axes[0].set_xlabel("")
+    axes[0].set_title("Elastic connecting rod: stretch and pinned-pinned bending", pad=14)
     return fig
 
 
@@ -487,6 +508,7 @@ FIGURES: dict[str, Callable] = {
     "piston_secondary": piston_secondary,
     "bearing_orbits": bearing_orbits,
     "crank_deflection": crank_deflection,
+    "rod_deflection": rod_deflection,
 }
 """File stem -> figure function `(result, engine) -> Figure | None`."""
 

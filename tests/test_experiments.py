@@ -1,4 +1,4 @@
-"""The experiments' `--quick` modes (ring-only model; elastic_crank: two transient cycles of
+"""The experiments' `--quick` modes (ring-only model; elastic_bodies: two transient cycles of
 the coupled model), end to end: each runs, writes what its docstring lists, and its checks
 hold. Slow (a few minutes each on 2 cores)."""
 
@@ -73,26 +73,29 @@ def test_optimise_e6_quick_beats_the_preset_and_the_same_size_doe(tmp_path):
         assert (tmp_path / name).is_file()
 
 
-# ---------------------------------------------------------------- elastic crank
+# ---------------------------------------------------------------- elastic bodies
 
 
 @pytest.mark.slow
-def test_elastic_crank_quick_stiff_limit_energy_balance_and_spectrum(tmp_path):
-    """Two transient cycles of the coupled model with the rigid crank, the elastic crank
-    and the elastic crank 1e6 x stiffer (one test: the three runs are shared)."""
-    assert _script("elastic_crank").main(["--quick", "--out", str(tmp_path)]) == 0
-    report = json.loads((tmp_path / "elastic_crank.json").read_text())
+def test_elastic_bodies_quick_stiff_limit_energy_balance_and_spectrum(tmp_path):
+    """Two transient cycles of the coupled model with rigid bodies, the elastic crank, the
+    elastic crank and rod, and both 1e6 x stiffer (one test: the four runs are shared)."""
+    assert _script("elastic_bodies").main(["--quick", "--out", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "elastic_bodies.json").read_text())
     for name in report["figures"]:
         assert (tmp_path / name).stat().st_size > 10_000
-    # the infinitely stiff crank is the rigid crank
+    # infinitely stiff bodies are the rigid bodies
     assert set(report["stiff_vs_rigid_rel"]) >= {"total", *CONJUNCTIONS}
     for k, rel in report["stiff_vs_rigid_rel"].items():
         assert rel <= 1e-3, (k, rel)
-    # the energy balance closes with strain energy and modal damping
-    losses = report["losses_J"]["elastic"]
-    assert losses["elastic_damping_work"] > 0.0
-    assert abs(report["energy_balance_residual_J"]["elastic"]) <= 2e-3 * losses["gas_work"]
+    # the energy balance closes with strain energy and structural damping
+    for name in ("crank", "crank_and_rod"):
+        losses = report["losses_J"][name]
+        assert losses["elastic_damping_work"] > 0.0
+        assert abs(report["energy_balance_residual_J"][name]) <= 2e-3 * losses["gas_work"]
     # flexibility changes the nodding spectrum above the third engine order
     change = report["nodding_spectrum_change"]
     assert change["3rd_to_30th"] > 0.1, change
     assert change["3rd_to_30th"] > 2 * change["up_to_3rd"], change
+    # the firing load compresses the rod (~ -76 um measured on the assumed shank)
+    assert report["rod_stretch_um"][0] < -10.0

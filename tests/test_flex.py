@@ -4,7 +4,7 @@ Independent answers: the full FE model's free-free eigenvalues by scipy; the mea
 conditions and orthonormality as identities of the full mass matrix; the rotating-frame
 kinetic energy as the quadratic form of the full FE velocity field; central differences.
 The simulations (stiff limit, energy balance, nodding spectrum) are checked on
-experiments/elastic_crank.py's report in tests/test_experiments.py (slow).
+experiments/elastic_bodies.py's report in tests/test_experiments.py (slow).
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ Independent answers: the series axial stiffness of the stepped shank (closed for
 in-plane FE model's free-free eigenvalues by scipy; the FE velocity field's kinetic energy
 from the rod's nodal positions differentiated by autodiff (no hand-derived coupling terms);
 the rigid mechanism's mass matrix; central differences. The simulations (stiff limit,
-energy balance) are in the slow test at the end.
+energy balance) are checked on experiments/elastic_bodies.py's report in
+tests/test_experiments.py (slow).
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ from jaxengine import dynamics
 from jaxengine import model as model_lib
 from jaxengine.dynamics import Mechanism
 from jaxengine.elastic import flex
-from jaxengine.results import energy_balance_residual
 
 COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 
@@ -135,21 +135,3 @@ def test_model_requires_the_engines_rod(engine):
     mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=5)
     with pytest.raises(ValueError, match="rod_modes"):
         model_lib.make_model(engine, mech)
-
-
-@pytest.mark.slow
-def test_two_cycles_stiff_rod_is_the_rigid_rod_and_energy_balance_closes():
-    """Two transient cycles of the coupled E6: the rod with stiffness x1e6 gives the rigid
-    rod's losses to 1e-6; the E6 rod's energy balance closes to 2e-3 of the friction."""
-    engine = je.presets.ricardo_e6(elastic_rod=True)
-    rigid = je.simulate(engine, cycles=2, elastic=False)
-    stiff_engine = eqx.tree_at(lambda e: e.connecting_rod.stiffness_scale, engine, jnp.asarray(1e6))
-    stiff = je.simulate(stiff_engine, cycles=2)
-    for key in ("total", "ring", "skirt_thrust", "skirt_antithrust", "bearing1"):
-        np.testing.assert_allclose(float(stiff.losses[key]), float(rigid.losses[key]), rtol=1e-6)
-    elastic = je.simulate(engine, cycles=2)
-    residual = float(energy_balance_residual(elastic.losses))
-    assert abs(residual) < 2e-3 * float(elastic.losses["total"])
-    assert float(elastic.losses["elastic_damping_work"]) > 0.0
-    stretch = np.asarray(elastic.channels["rod_stretch"])
-    assert stretch.min() < -10e-6  # compressed by the firing load (~ -76 um, measured)
