@@ -59,7 +59,7 @@ def check_gradient(pipe, keys, variables, rel_step=1e-2) -> dict:
         plus, _ = pipe.values(pipe.full([name], [x0 + h]))
         minus, _ = pipe.values(pipe.full([name], [x0 - h]))
         fd = (float(plus["loss_total"]) - float(minus["loss_total"])) / (2 * h)
-        ad = float(jac["loss_total"][je.DESIGN_PARAMS.index(name)])
+        ad = float(jac["loss_total"][pipe.params.index(name)])
         out[name] = dict(ad=ad, fd=fd, step_si=h, rel_diff=abs(ad - fd) / max(abs(fd), 1e-300))
         print(f"gradient check {name}: jax {ad:.6g}, central differences {fd:.6g}", flush=True)
     return out

@@ -105,6 +105,11 @@ def _replace(obj, path, value):
     return dataclasses.replace(obj, **{path[0]: inner})
 
 
+def field(section: str, path: tuple[str, ...]) -> Field:
+    """The Field (unit, range) of the number at `path` in a body section."""
+    return dict(_fields(section))[path]
+
+
 def keys(section: str) -> list[str]:
     """Every TOML key of a body section."""
     return (

@@ -25,7 +25,7 @@ import numpy as np
 import tomli_w
 
 from . import body_fields, units
-from .params import _PARAM_PATHS, Engine
+from .params import _ELASTIC_PATHS, _PARAM_PATHS, Engine
 from .units import FIELDS, GROUPS, ConfigError, Field, check_field, to_si, to_toml
 
 __all__ = [
@@ -53,9 +53,20 @@ _HEADER = """\
 
 """
 
+
+def _design_field(name: str) -> Field:
+    """The unit and range of a design parameter, as a Field named after it."""
+    if name in _PARAM_PATHS:
+        field = FIELDS[_PARAM_PATHS[name]]
+    else:
+        section, *path = _ELASTIC_PATHS[name]
+        field = body_fields.field(section, tuple(path))
+    return dataclasses.replace(field, name=name, group="")
+
+
 DESIGN_PARAM_UNITS: dict[str, tuple[str, float]] = {
-    name: (FIELDS[path].unit.suffix, FIELDS[path].unit.factor)
-    for name, path in _PARAM_PATHS.items()
+    name: (_design_field(name).unit.suffix, _design_field(name).unit.factor)
+    for name in (*_PARAM_PATHS, *_ELASTIC_PATHS)
 }
 """Design parameter name -> (unit suffix, factor to SI): `crank_offset -> ("mm", 1e-3)`.
 The CLI key is `design_key(name)` (`crank_offset_mm`); dimensionless names stay bare."""
@@ -356,11 +367,7 @@ def design_param_from_key(key: str) -> tuple[str, float]:
     if key in keys:
         name = keys[key]
         return name, DESIGN_PARAM_UNITS[name][1]
-    fields = [FIELDS[_PARAM_PATHS[n]] for n in DESIGN_PARAM_UNITS]
-    named = [
-        dataclasses.replace(f, name=n) for f, n in zip(fields, DESIGN_PARAM_UNITS, strict=True)
-    ]
-    problem = _key_problem(key, named)
+    problem = _key_problem(key, [_design_field(n) for n in DESIGN_PARAM_UNITS])
     if problem:
         raise ConfigError(f"{key}: {problem}", key)
     raise ConfigError(
@@ -389,7 +396,7 @@ def parse_set(items: list[str]) -> dict[str, float]:
             )
         key, text = (s.strip() for s in item.split("=", 1))
         name, _ = design_param_from_key(key)
-        field = dataclasses.replace(FIELDS[_PARAM_PATHS[name]], name=name, group="")
+        field = _design_field(name)
         try:
             raw = Decimal(text)
             if not raw.is_finite():

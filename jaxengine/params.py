@@ -285,25 +285,60 @@ _PARAM_PATHS: dict[str, tuple[str, str]] = {
 }
 
 DESIGN_PARAMS: tuple[str, ...] = tuple(_PARAM_PATHS)
-"""Names accepted by `get_param` / `with_params` (SI units: m, Pa, rad/s, N m, -)."""
+"""Names accepted by `get_param` / `with_params` for every engine (SI units: m, Pa,
+rad/s, N m, -)."""
+
+_ELASTIC_PATHS: dict[str, tuple[str, str, str]] = {
+    "crank_web_thickness": ("crankshaft", "geometry", "web_thickness"),
+    "crank_web_width": ("crankshaft", "geometry", "web_width"),
+    "crank_pin_radius": ("crankshaft", "geometry", "pin_radius"),
+    "rod_width": ("connecting_rod", "geometry", "width"),
+    "rod_big_end_depth": ("connecting_rod", "geometry", "big_end_depth"),
+    "rod_small_end_depth": ("connecting_rod", "geometry", "small_end_depth"),
+}
+
+ELASTIC_DESIGN_PARAMS: tuple[str, ...] = tuple(_ELASTIC_PATHS)
+"""Beam dimensions of the elastic bodies (m), design parameters of an engine that has the
+body (`design_params`): crank web thickness and width, crankpin radius; rod shank width
+and its depths next to the big and small ends."""
 
 
-def _check_name(name: str) -> tuple[str, str]:
-    if name not in _PARAM_PATHS:
-        import difflib
+def design_params(engine: Engine) -> tuple[str, ...]:
+    """The design parameters of `engine`: `DESIGN_PARAMS`, then the `ELASTIC_DESIGN_PARAMS`
+    of the elastic bodies it has (a static property of the engine's structure)."""
+    extra = tuple(n for n, path in _ELASTIC_PATHS.items() if getattr(engine, path[0]) is not None)
+    return DESIGN_PARAMS + extra
 
-        close = difflib.get_close_matches(name, DESIGN_PARAMS, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise KeyError(
-            f"unknown design parameter {name!r}{hint}; known: {', '.join(DESIGN_PARAMS)}"
-        )
-    return _PARAM_PATHS[name]
+
+def _check_name(name: str, engine: Engine) -> tuple[str, ...]:
+    if name in _PARAM_PATHS:
+        return _PARAM_PATHS[name]
+    if name in _ELASTIC_PATHS:
+        path = _ELASTIC_PATHS[name]
+        if getattr(engine, path[0]) is None:
+            raise KeyError(
+                f"design parameter {name!r} needs an elastic {path[0]} (presets.ricardo_e6("
+                f"elastic_{'crank' if path[0] == 'crankshaft' else 'rod'}=True), or the "
+                f"TOML section [{path[0]}])"
+            )
+        return path
+    import difflib
+
+    known = DESIGN_PARAMS + ELASTIC_DESIGN_PARAMS
+    close = difflib.get_close_matches(name, known, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise KeyError(f"unknown design parameter {name!r}{hint}; known: {', '.join(known)}")
+
+
+def _at(obj, path):
+    for attr in path:
+        obj = getattr(obj, attr)
+    return obj
 
 
 def get_param(engine: Engine, name: str) -> jax.Array:
     """Value of design parameter `name` (SI units)."""
-    group, field = _check_name(name)
-    return getattr(getattr(engine, group), field)
+    return _at(engine, _check_name(name, engine))
 
 
 def with_params(engine: Engine, **values) -> Engine:
@@ -312,9 +347,9 @@ def with_params(engine: Engine, **values) -> Engine:
     Example: `with_params(engine, crank_offset=6e-3, ring_tension=0.2e6)`.
     """
     for name, value in values.items():
-        group, field = _check_name(name)
+        path = _check_name(name, engine)
         engine = eqx.tree_at(
-            lambda e, g=group, f=field: getattr(getattr(e, g), f),
+            lambda e, path=path: _at(e, path),
             engine,
             jnp.asarray(value, dtype=jnp.float64),
         )

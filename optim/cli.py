@@ -203,7 +203,12 @@ def _add_optimise(sub) -> None:
         "DIR/optimum.toml and figures.",
     )
     p.add_argument("config", nargs="?", metavar="CONFIG.toml", help="engine file")
-    p.add_argument("--vary", required=True, metavar="NAME[,NAME...]", help="je.DESIGN_PARAMS names")
+    p.add_argument(
+        "--vary",
+        required=True,
+        metavar="NAME[,NAME...]",
+        help="design parameter names (je.design_params)",
+    )
     p.add_argument("--steps", type=int, default=40, metavar="N", help="most steps (default 40)")
     p.add_argument("--resume", action="store_true", help="continue the run in DIR")
     p.add_argument(

@@ -59,7 +59,7 @@ class Variables:
         """Checked variables; `bounds` maps a name to (lo, hi) in SI (default
         `problem.default_bounds`). Raises ConfigError on an unknown name or a bound
         outside the allowed range or geometric limit."""
-        names = check_names(names)
+        names = check_names(names, engine)
         bounds = dict(bounds or {})
         for n in bounds:
             if n not in names:
@@ -234,7 +234,7 @@ def optimise(
 
     Args:
         engine: the baseline design (SI); the slap limit defaults to its slap energy.
-        names: any subset of `je.DESIGN_PARAMS`.
+        names: any subset of `je.design_params(engine)`.
         spec: objective and constraints (default: total friction, no constraints).
         options: `je.simulate` keyword arguments (model and numerics).
         bounds: name -> (lo, hi) SI (default `problem.default_bounds`).
@@ -279,7 +279,7 @@ def optimise(
     options = dict(options or {})
     variables = Variables.make(engine, names, bounds)
     pipeline = pipeline or Pipeline(engine, options, spec.points_array())
-    cols = [je.DESIGN_PARAMS.index(n) for n in variables.names]
+    cols = [pipeline.params.index(n) for n in variables.names]
     width = variables.hi - variables.lo
     settings = _settings(variables, spec, options, method, learning_rate, inner)
     out = None if out is None else Path(out)

@@ -1,6 +1,7 @@
 """Compiled maps from the full design vector to the quantities, and their Jacobian.
 
-The design vector `p` holds every parameter of `je.DESIGN_PARAMS` in that order (SI). One
+The design vector `p` holds every parameter of `je.design_params(engine)` in that order
+(SI: `je.DESIGN_PARAMS`, then the beam dimensions of the engine's elastic bodies). One
 reverse-mode pass (`jax.jacrev`, its cotangents vmapped) gives the derivative of every
 quantity with respect to every design parameter; its cost grows with the number of
 quantities, not of parameters, so the optimiser (any subset of variables), the
@@ -19,13 +20,13 @@ from .problem import as_numpy, point_quantities
 
 
 def design_vector(engine: je.Engine) -> np.ndarray:
-    """The engine's values of every `je.DESIGN_PARAMS` entry (SI), in that order."""
-    return np.array([float(je.get_param(engine, n)) for n in je.DESIGN_PARAMS])
+    """The engine's values of every `je.design_params(engine)` entry (SI), in that order."""
+    return np.array([float(je.get_param(engine, n)) for n in je.design_params(engine)])
 
 
 def _quantities(p, engine, options, points, keys=None):
     """(the quantities named `keys` (all when None), (all quantities, ok))."""
-    values = dict(zip(je.DESIGN_PARAMS, p, strict=True))
+    values = dict(zip(je.design_params(engine), p, strict=True))
     q = point_quantities(engine, values, dict(options), points)
     ok = q.pop("ok")
     wanted = q if keys is None else {k: q[k] for k in keys if k in q}
@@ -53,6 +54,7 @@ class Pipeline:
         self.options = dict(options or {})
         self._static = tuple(sorted(self.options.items()))
         self.points = None if points is None else jnp.asarray(points, dtype=jnp.float64)
+        self.params = je.design_params(engine)
         self.p0 = design_vector(engine)
         self.evaluations = 0  # simulations run (a Jacobian counts as one)
         self._last = None  # (design vector bytes, Jacobian result): the last one, reused
@@ -61,7 +63,7 @@ class Pipeline:
         """The design vector with the parameters `names` set to `x` (SI)."""
         p = np.array(self.p0)
         for n, v in zip(names, np.atleast_1d(x), strict=True):
-            p[je.DESIGN_PARAMS.index(n)] = v
+            p[self.params.index(n)] = v
         return jnp.asarray(p)
 
     def values(self, p):
@@ -72,7 +74,7 @@ class Pipeline:
         return as_numpy(q), np.asarray(ok)
 
     def jacobian(self, p, keys=None):
-        """(quantities, d quantity / d p with a trailing axis over `je.DESIGN_PARAMS`, ok).
+        """(quantities, d quantity / d p with a trailing axis over `self.params`, ok).
 
         Args:
             keys: the quantities to differentiate (None: all). Reverse mode costs one

@@ -142,21 +142,29 @@ def check_bounds(engine: je.Engine, name: str, lo: float, hi: float) -> None:
             raise ConfigError(f"bound {key} = {end / factor:g}: {problem}", key)
 
 
-def check_names(names) -> list[str]:
-    """The names, checked against `je.DESIGN_PARAMS` (ConfigError with a did-you-mean)."""
+def check_names(names, engine: je.Engine | None = None) -> list[str]:
+    """The names, checked against `je.design_params(engine)` (all design parameters when
+    no engine is given; ConfigError with a did-you-mean, or naming the elastic body a
+    beam dimension needs)."""
     import difflib
 
+    known = je.DESIGN_PARAMS + je.ELASTIC_DESIGN_PARAMS
+    usable = known if engine is None else je.design_params(engine)
     names = list(names)
     if not names:
-        raise ConfigError("no design parameter given; known: " + ", ".join(je.DESIGN_PARAMS))
+        raise ConfigError("no design parameter given; known: " + ", ".join(usable))
     for n in names:
-        if n not in je.DESIGN_PARAMS:
-            close = difflib.get_close_matches(n, je.DESIGN_PARAMS, n=1)
+        if n not in known:
+            close = difflib.get_close_matches(n, known, n=1)
             hint = f" (did you mean {close[0]}?)" if close else ""
             raise ConfigError(
-                f"{n!r}: unknown design parameter{hint}; known: {', '.join(je.DESIGN_PARAMS)}",
-                n,
+                f"{n!r}: unknown design parameter{hint}; known: {', '.join(usable)}", n
             )
+        if n not in usable:
+            try:
+                je.get_param(engine, n)
+            except KeyError as exc:
+                raise ConfigError(str(exc).strip("\"'"), n) from None
     if len(set(names)) != len(names):
         raise ConfigError(f"design parameter given twice in {','.join(names)}")
     return names

@@ -26,7 +26,7 @@ def sensitivity_table(engine: je.Engine, *, options=None, pipeline: Pipeline | N
 
     Returns:
         quantities: names (losses, FMEPs, film ratios, asperity loads, slap energy);
-        values: their values (SI); params: `je.DESIGN_PARAMS`; normaliser: the p used for
+        values: their values (SI); params: `je.design_params(engine)`; normaliser: the p used for
         each column (its value, or one unit where the value is zero); S: (Q, P) with
         S[i, j] = normaliser_j / q_i * d q_i / d p_j.
     """
@@ -37,19 +37,19 @@ def sensitivity_table(engine: je.Engine, *, options=None, pipeline: Pipeline | N
     names = [k for k in q if not k.startswith("fmep_")]
     p = pipeline.p0
     norm = np.array(
-        [v if v != 0 else scale_of(n, engine)[0] for n, v in zip(je.DESIGN_PARAMS, p, strict=True)]
+        [v if v != 0 else scale_of(n, engine)[0] for n, v in zip(pipeline.params, p, strict=True)]
     )
     values = np.array([float(q[k]) for k in names])
     dq = np.stack([np.asarray(jac[k]).reshape(-1) for k in names])
     with np.errstate(divide="ignore", invalid="ignore"):
         S = np.where(values[:, None] != 0, dq * norm[None, :] / values[:, None], 0.0)
-    return names, values, list(je.DESIGN_PARAMS), norm, S
+    return names, values, list(pipeline.params), norm, S
 
 
 def column_labels(engine: je.Engine) -> list[str]:
     """`d ln q / d ln p` column names: `crank_offset` or `crank_offset(per_mm)` at zero."""
     out = []
-    for n in je.DESIGN_PARAMS:
+    for n in je.design_params(engine):
         if float(je.get_param(engine, n)) == 0:
             out.append(f"{n}(per_{scale_of(n, engine)[1]})")
         else:

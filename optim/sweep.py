@@ -34,7 +34,7 @@ def grid(engine: je.Engine, ranges: dict) -> np.ndarray:
     Args:
         ranges: name -> (start, stop, count) in SI; every value must be an allowed design.
     """
-    check_names(list(ranges))
+    check_names(list(ranges), engine)
     axes = []
     for name, (a, b, n) in ranges.items():
         n = int(n)
@@ -52,7 +52,7 @@ def grid(engine: je.Engine, ranges: dict) -> np.ndarray:
 
 def latin_hypercube(engine: je.Engine, bounds: dict, n: int, seed: int = 0) -> np.ndarray:
     """`n` designs [SI] of a Latin hypercube in the box `bounds` (name -> (lo, hi) SI)."""
-    check_names(list(bounds))
+    check_names(list(bounds), engine)
     if n < 1:
         raise ConfigError(f"latin hypercube of {n} designs: need at least 1")
     for name, (a, b) in bounds.items():
@@ -159,7 +159,7 @@ def sweep(
     Returns:
         The sweep as `load_sweep` gives it.
     """
-    names = check_names(names)
+    names = check_names(names, engine)
     designs = np.atleast_2d(np.asarray(designs, dtype=np.float64))
     if designs.shape[1] != len(names) or designs.shape[0] == 0:
         raise ConfigError(f"designs of shape {designs.shape} for {len(names)} parameter(s)")

@@ -80,6 +80,7 @@ _CONFIGS = {
     "unknown_key": "[geometry]\nbore_mm = 75\nflux_capacitor_mm = 3\n",
     "missing_unit": "[geometry]\nbore = 75\n",
     "negative_clearance": "[skirt]\nclearance_um = -5\n",
+    "bad_body_key": "[crankshaft]\nweb_thickness = 18\n",
 }
 
 
@@ -100,6 +101,7 @@ def test_bad_config_file(case, tmp_path, capsys):
         (["simulate", "--set", "flux_mm=3"], "unknown design parameter"),
         (["simulate", "--set", "crank_offset_mm"], "missing '='"),
         (["simulate", "--set", "bore_mm=abc"], "not a number"),
+        (["simulate", "--set", "rod_width_mm=14"], "needs an elastic connecting_rod"),
         (["simulate", "--cycles", "0"], "cycles >= 1"),
         (["simulate", "--cycles", "two"], "whole number"),
         (["simulate", "no_such_engine.toml"], "no such file"),
@@ -173,6 +175,8 @@ def test_every_figure_draws_from_synthetic_channels(tmp_path):
         for node in ("crankpin", "bearing1", "bearing2", "bearing3", "flywheel")
         for axis in ("x", "y")
     ]
+    extra += ["crankpin_bending_x", "crankpin_bending_y"]
+    extra += ["rod_stretch", "rod_bending_deflection"]  # an elastic rod's
     extra += [
         f"bearing{i}_{s}"
         for i in (1, 2, 3)

@@ -248,7 +248,7 @@ def test_validate_skips_tracers_under_vmap_and_jit(preset):
 
 
 def test_design_param_units_cover_every_design_param():
-    assert set(config.DESIGN_PARAM_UNITS) == set(je.DESIGN_PARAMS)
+    assert set(config.DESIGN_PARAM_UNITS) == set(je.DESIGN_PARAMS + je.ELASTIC_DESIGN_PARAMS)
     assert config.DESIGN_PARAM_UNITS["crank_offset"] == ("mm", 1e-3)
     assert config.design_key("ring_tension") == "ring_tension_mpa"
     assert config.design_key("compression_ratio") == "compression_ratio"

@@ -229,6 +229,20 @@ def test_duty_cycle_gradient_vmapped_over_speeds_matches_single_points(engine):
         )
 
 
+def test_beam_dimensions_are_design_variables_only_of_an_elastic_body(engine):
+    from jaxengine.config import ConfigError
+    from optim.optimise import Variables
+
+    elastic = je.presets.ricardo_e6(calibrate=False, elastic_rod=True)
+    assert je.design_params(elastic)[: len(je.DESIGN_PARAMS)] == je.DESIGN_PARAMS
+    assert "rod_width" in je.design_params(elastic)
+    assert "crank_web_thickness" not in je.design_params(elastic)
+    variables = Variables.make(elastic, ["rod_width"])
+    assert variables.lo[0] < 13e-3 < variables.hi[0]
+    with pytest.raises(ConfigError, match="needs an elastic connecting_rod"):
+        Variables.make(engine, ["rod_width"])
+
+
 # ---------------------------------------------------------------- optimisation
 
 

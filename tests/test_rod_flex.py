@@ -135,3 +135,32 @@ def test_model_requires_the_engines_rod(engine):
     mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=5)
     with pytest.raises(ValueError, match="rod_modes"):
         model_lib.make_model(engine, mech)
+
+
+@pytest.mark.slow
+def test_gradient_of_the_rods_response_wrt_shank_width_matches_central_differences():
+    """d/d(rod_width) of the mean squared chord stretch over one transient cycle (ring-only
+    mechanism with the elastic rod), by `jax.grad` through the simulation and by central
+    differences (Richardson-extrapolated from 1 % and 2 % steps)."""
+    engine = je.presets.ricardo_e6(elastic_rod=True)
+    options = dict(
+        secondary_motion=False, journal_motion=False, conjunctions=True, cycles=1, throw=False
+    )
+
+    def response(width):
+        result = je.simulate(
+            je.with_params(engine, rod_width=width), rtol=1e-8, atol=1e-8, **options
+        )
+        return jnp.mean(result.channels["rod_stretch"] ** 2) * 1e12  # um^2
+
+    value = jax.jit(response)
+    w0 = float(je.get_param(engine, "rod_width"))
+
+    def central(rel):
+        h = rel * w0
+        return (float(value(w0 + h)) - float(value(w0 - h))) / (2 * h)
+
+    fd = (4 * central(1e-2) - central(2e-2)) / 3
+    ad = float(jax.jit(jax.grad(response))(jnp.asarray(w0)))
+    assert fd < 0  # a wider shank stretches less
+    np.testing.assert_allclose(ad, fd, rtol=1e-3)
