@@ -159,6 +159,7 @@ def main() -> None:
         "cores": os.cpu_count(),
         "jax": jax.__version__,
         "device": str(jax.devices()[0]),
+        "load_average_1_5_15min_at_start": os.getloadavg(),
     }
     print(json.dumps(machine))
     rows = []
