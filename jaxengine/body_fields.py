@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .elastic.flex import ElasticCrank, ElasticRod
+from .params import _at
 from .units import UNITS, ConfigError, Field, check_field, to_si, to_toml
 
 BODIES = {"crankshaft": ElasticCrank, "connecting_rod": ElasticRod}
@@ -89,12 +90,6 @@ def _fields(section: str) -> list[tuple[tuple[str, ...], Field]]:
     for path, name, unit, kw in _NUMBERS[section]:
         out.append((path, Field(section, name, UNITS[unit], **kw)))
     return out
-
-
-def _get(obj, path):
-    for name in path:
-        obj = getattr(obj, name)
-    return obj
 
 
 def _replace(obj, path, value):
@@ -188,13 +183,13 @@ def to_table(section: str, body) -> dict:
         return {"elastic": False}
     out: dict = {"elastic": True}
     for path, field in _fields(section):
-        v = np.asarray(_get(body, path), dtype=np.float64)
+        v = np.asarray(_at(body, path), dtype=np.float64)
         if v.ndim:
             out[field.key] = [to_toml(float(x), field.unit) for x in v]
         else:
             out[field.key] = to_toml(float(v), field.unit)
     for path, key, _, _ in _COUNTS[section]:
-        out[key] = int(_get(body, path))
+        out[key] = int(_at(body, path))
     return out
 
 
@@ -205,4 +200,4 @@ def validate(engine, prefix: str = "") -> None:
         if body is None:
             continue
         for path, field in _fields(section):
-            check_field(field, _get(body, path), prefix)
+            check_field(field, _at(body, path), prefix)

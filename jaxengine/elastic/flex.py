@@ -87,13 +87,14 @@ class CrankModes(eqx.Module):
         return self.omega.shape[0]
 
 
-def _spin_field(phi_full):
-    """e_z x (nodal translation) for every column of a full-DOF field; rotations -> 0."""
-    n = phi_full.shape[0] // beam.DOFS_PER_NODE
-    u = phi_full.reshape(n, beam.DOFS_PER_NODE, -1)
-    out = jnp.zeros_like(u)
-    out = out.at[:, 0].set(-u[:, 1]).at[:, 1].set(u[:, 0])
-    return out.reshape(phi_full.shape)
+def _spin_field(field, dofs_per_node: int = beam.DOFS_PER_NODE):
+    """e_z x (nodal translation) for every column of a nodal field whose nodes carry
+    u_x, u_y first (`dofs_per_node` DOFs each: 6 for the full beam, 3 in-plane); the
+    other DOFs -> 0."""
+    n = field.shape[0] // dofs_per_node
+    u = field.reshape(n, dofs_per_node, -1)
+    out = jnp.zeros_like(u).at[:, 0].set(-u[:, 1]).at[:, 1].set(u[:, 0])
+    return out.reshape(field.shape)
 
 
 def crank_fe(crank: ElasticCrank, crank_radius, bearing_positions) -> components.FEComponent:
@@ -261,14 +262,6 @@ def _chord_frame_fields(stations):
     return jnp.stack([f.reshape(-1) for f in fields], axis=1)
 
 
-def _in_plane_spin(field):
-    """e_z x (nodal translation) for every column of an in-plane field; rotations -> 0."""
-    n = field.shape[0] // 3
-    u = field.reshape(n, 3, -1)
-    out = jnp.zeros_like(u).at[:, 0].set(-u[:, 1]).at[:, 1].set(u[:, 0])
-    return out.reshape(field.shape)
-
-
 def rod_modes(rod: ElasticRod, conrod_length) -> RodModes:
     """The rod's chord-frame coordinates and their coefficients (`RodModes`).
 
@@ -286,7 +279,7 @@ def rod_modes(rod: ElasticRod, conrod_length) -> RodModes:
     n = stations.shape[0]
     largest = jnp.max(jnp.abs(bending.reshape(n, 3, -1)[:, 0:2]), axis=(0, 1))
     psi = jnp.concatenate([reduced.transformation[:, 3:4], bending / largest], axis=1)
-    a_psi = _in_plane_spin(psi)
+    a_psi = _spin_field(psi, dofs_per_node=len(_IN_PLANE))
     frame = _chord_frame_fields(stations)
     k_s = jnp.diag(psi.T @ stiffness @ psi)
     m_s = psi.T @ mass @ psi
