@@ -3,8 +3,18 @@
 Each chunk is one compiled, vmapped call (the last chunk is padded with copies of its
 last design so the program compiles once); after each chunk the whole result so far is
 rewritten to `sweep.npz` atomically (temporary file + `os.replace`), so a resumed sweep
-continues at the first unfinished chunk with nothing lost or run twice. Members whose
+continues with the designs not done yet, nothing lost or run twice. Members whose
 simulation failed are kept, with `ok` False, and reported — never dropped.
+
+Parallel: the chunks are dealt out in rounds, one chunk to every local device
+(`jax.local_devices()`: GPUs, or CPU devices forced with
+`XLA_FLAGS=--xla_force_host_platform_device_count=N`) of every process. Under
+`jax.distributed` (several processes, one per host or per GPU, all with the same number of
+local devices and the same arguments) each process runs its share of a round and the
+results are exchanged (`multihost_utils.process_allgather`), so every process returns the
+whole sweep and process 0 alone writes the file. Each chunk runs the single-device program
+on the same members whatever the number of devices or processes, so the results are
+bitwise those of the single-device sweep (tests/test_sharding.py).
 """
 
 from __future__ import annotations
@@ -15,7 +25,6 @@ import os
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import jaxengine as je
@@ -86,21 +95,31 @@ def _run_chunk(names: tuple, options: tuple, engine, designs):
     return jax.vmap(one)(designs)
 
 
-def _runner(devices):
-    """The chunk function for these devices: on several, the designs are placed split
-    along the batch axis across them (`NamedSharding`) and XLA partitions the vmapped
-    program; results agree with one device's to the solver's roundoff (not bitwise:
-    tests/test_sharding.py)."""
-    if len(devices) <= 1:
-        return _run_chunk
-    sharding = jax.sharding.NamedSharding(
-        jax.sharding.Mesh(np.asarray(devices), ("design",)), jax.sharding.PartitionSpec("design")
-    )
+def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | None]:
+    """Run this process's blocks of one round, block j on local device j, and return
+    their quantities (numpy, padded to `chunk` rows) in block order, None where a
+    device had no block. All blocks are dispatched before any is awaited, so the
+    devices run at once; each block is the single-device program on its own device,
+    so a member's result does not depend on how many devices or processes share the
+    sweep."""
+    running = []
+    for rows, device in zip(blocks, devices, strict=False):
+        block = designs[rows]
+        pad = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])
+        running.append(_run_chunk(*static, engine, jax.device_put(pad, device)))
+    return [as_numpy(q) for q in running] + [None] * (len(devices) - len(running))
 
-    def run(names, options, engine, designs):
-        return _run_chunk(names, options, engine, jax.device_put(designs, sharding))
 
-    return run
+def _gather(local: list[dict | None], keys: list[str], chunk: int) -> np.ndarray:
+    """Every process's round results, (processes, local devices, chunk, len(keys)),
+    NaN where a device had no block (`multihost_utils.process_allgather`)."""
+    from jax.experimental import multihost_utils
+
+    stacked = np.full((len(local), chunk, len(keys)), np.nan)
+    for j, q in enumerate(local):
+        if q is not None:
+            stacked[j] = np.stack([np.asarray(q[k], dtype=np.float64) for k in keys], axis=-1)
+    return np.asarray(multihost_utils.process_allgather(stacked))
 
 
 def _save(path: Path, names, designs, done, values) -> None:
@@ -149,12 +168,12 @@ def sweep(
         options: `je.simulate` keyword arguments (model, numerics); `throw` is False.
         chunk: members per vmapped call (default `default_chunk`).
         out: folder for `sweep.npz` (None: kept in memory only).
-        resume: continue the sweep in `out` (same names and designs).
+        resume: continue the sweep in `out` (same names and designs); only the designs
+            not done yet are run, in chunks of `chunk`.
         max_chunks: stop after this many chunks in this call (an interruption).
         progress: show a tqdm progress bar on stderr.
-        devices: the devices to split each chunk across (default: all local devices;
-            the chunk is rounded up to a multiple of their number). Results agree
-            across device counts to the solver's roundoff (see `_runner`).
+        devices: this process's devices (default: all local devices); each runs whole
+            chunks, one at a time, side by side with the others.
 
     Returns:
         The sweep as `load_sweep` gives it.
@@ -166,8 +185,7 @@ def sweep(
     n = designs.shape[0]
     chunk = default_chunk(n) if chunk is None else int(chunk)
     devices = list(jax.local_devices() if devices is None else devices)
-    chunk = -(-chunk // len(devices)) * len(devices)
-    run_chunk = _runner(devices)
+    processes, me = jax.process_count(), jax.process_index()
     path = None if out is None else Path(out) / SWEEP_FILE
     done = np.zeros(n, dtype=bool)
     values: dict[str, np.ndarray] = {}
@@ -189,27 +207,41 @@ def sweep(
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
     static = (tuple(names), tuple(sorted(dict(options or {}).items())))
-    starts = [s for s in range(0, n, chunk) if not done[s : s + chunk].all()]
+    pending = np.flatnonzero(~done)
+    blocks = [pending[s : s + chunk] for s in range(0, len(pending), chunk)]
+    if max_chunks is not None:
+        blocks = blocks[:max_chunks]
+    writer = path is not None and me == 0
     bar = None
-    if progress:
+    if progress and me == 0:
         from tqdm import tqdm
 
         bar = tqdm(total=n, initial=int(done.sum()), unit="design", desc="sweep")
-    for i, s in enumerate(starts):
-        if max_chunks is not None and i >= max_chunks:
-            break
-        block = designs[s : s + chunk]
-        pad = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])
-        q = as_numpy(run_chunk(*static, engine, jnp.asarray(pad)))
-        for k, v in q.items():
-            if k not in values:
-                values[k] = np.full(n, np.nan)
-            values[k][s : s + len(block)] = v[: len(block)]
-        done[s : s + len(block)] = True
-        if path is not None:
+    per_round = processes * len(devices)
+    for start in range(0, len(blocks), per_round):
+        round_blocks = blocks[start : start + per_round]
+        mine = round_blocks[me * len(devices) : (me + 1) * len(devices)]
+        # a process left without a block in the last round reruns one (discarded), so
+        # that it knows the quantities' names and joins the gather with the same shape
+        local = _run_round(static, engine, designs, mine or round_blocks[:1], chunk, devices)
+        if processes > 1:
+            keys = sorted(local[0])
+            if not mine:
+                local = [None] * len(devices)
+            table = _gather(local, keys, chunk).reshape(-1, chunk, len(keys))
+            results = [dict(zip(keys, np.moveaxis(t, -1, 0), strict=True)) for t in table]
+        else:
+            results = local
+        for rows, q in zip(round_blocks, results, strict=False):
+            for k, v in q.items():
+                if k not in values:
+                    values[k] = np.full(n, np.nan)
+                values[k][rows] = v[: len(rows)]
+            done[rows] = True
+        if writer:
             _save(path, names, designs, done, values)
         if bar is not None:
-            bar.update(len(block))
+            bar.update(sum(len(rows) for rows in round_blocks))
     if bar is not None:
         bar.close()
     result = {"names": names, "designs": designs, "done": done, **values}
