@@ -1,10 +1,12 @@
 """Regenerate the result figures of Perera, Theodossiades & Rahnejat 2010 and a report.
 
-One run simulates the Ricardo E6 preset at its operating point (1800 rpm, 40 N m) and the
-same engine with its crank offset toward the thrust side, draws the counterpart of every
-result figure of the paper (Figs 8, 10-13, 15-21) and writes REPORT.md: per figure our
-picture, what the paper says about it, and whether and where the two agree, with every
-number computed here from the simulation.
+One run simulates the Ricardo E6 preset at its operating point (1800 rpm, 40 N m), the
+same engine with its crank offset toward the thrust side, and the same engine with the
+paper's elastic crankshaft and connecting rod (Craig-Bampton, `elastic_crank=True,
+elastic_rod=True`) for the nodding figures; draws the counterpart of every result figure of
+the paper (Figs 8, 10-13, 15-21) and writes REPORT.md: per figure our picture, what the
+paper says about it, and whether and where the two agree, with every number computed here
+from the simulation.
 
     .venv/bin/python experiments/reproduce_paper.py            # periodic orbits (~10 min)
     .venv/bin/python experiments/reproduce_paper.py --quick    # 2-cycle transients
@@ -122,14 +124,38 @@ def _save(fig, out: Path, stem: str, dpi: int) -> str:
 # ---------------------------------------------------------------- figures
 
 
-def draw(base, offset, engine, offset_mm: float, out: Path, dpi: int) -> dict[str, str]:
+def _nodding_figure(elastic, base, engine):
+    """Figs 8 and 10 of the elastic model (the paper's), the rigid model's trace and
+    spectrum beside it in grey."""
+    fig = plotting.flywheel_nodding(elastic, engine)
+    top, bottom = fig.axes[0], fig.axes[1]
+    top.lines[0].set_label("elastic crank and rod (the paper's model)")
+    c = _channels(base)
+    top.plot(
+        c["crank_angle"],
+        1e3 * c["flywheel_nodding_velocity"],
+        color="0.55",
+        lw=0.9,
+        label="rigid crank and rod",
+        zorder=1,
+    )
+    top.legend(fontsize=8, loc="lower left")
+    orders, amp = (np.asarray(a) for a in je.engine_order_spectrum(c["flywheel_nodding_velocity"]))
+    keep = orders <= 10.0
+    bottom.containers[0].set_label("elastic")
+    bottom.bar(orders[keep] + 0.2, 1e3 * amp[keep], width=0.2, color="0.6", label="rigid")
+    bottom.legend(fontsize=8)
+    return fig
+
+
+def draw(base, offset, elastic, engine, offset_mm: float, out: Path, dpi: int) -> dict[str, str]:
     """Write the PNGs; returns file stem -> link relative to the report."""
     out.mkdir(parents=True, exist_ok=True)
     c = _channels(base)
     theta = c["crank_angle"]
     links = {}
 
-    fig = plotting.flywheel_nodding(base, engine)
+    fig = _nodding_figure(elastic, base, engine)
     links["fig08_10_flywheel_nodding"] = _save(fig, out, "fig08_10_flywheel_nodding", dpi)
     fig = plotting.bearing_radial_velocity(base, engine)
     links["fig11_bearing_radial_velocity"] = _save(fig, out, "fig11_bearing_radial_velocity", dpi)
@@ -239,8 +265,16 @@ def draw(base, offset, engine, offset_mm: float, out: Path, dpi: int) -> dict[st
 # ---------------------------------------------------------------- checks
 
 
-def checks(base, offset, engine) -> dict[str, dict]:
-    """Per figure: 'ours' (text with numbers), 'verdict' (agrees / partly / differs / ...)."""
+def _orders(velocity) -> dict[float, float]:
+    """Engine order -> amplitude [mm/s] of a nodding velocity [m/s], orders 0..30."""
+    orders, amp = (np.asarray(a) for a in je.engine_order_spectrum(1e3 * velocity))
+    return {float(o): float(a) for o, a in zip(orders, amp, strict=True) if o <= 30.0}
+
+
+def checks(base, offset, elastic, engine) -> dict[str, dict]:
+    """Per figure: 'ours' (text with numbers), 'verdict' (agrees / partly / differs / ...).
+    Figs 8 and 10 are read from `elastic` (the paper's elastic crank and rod), the rest
+    from the rigid `base` and `offset`."""
     c, co = _channels(base), _channels(offset)
     theta = c["crank_angle"]
     step = float(theta[1] - theta[0])
@@ -248,25 +282,44 @@ def checks(base, offset, engine) -> dict[str, dict]:
     out = {}
 
     # Figs 8 and 10: nodding velocity and its engine orders
-    v = c["flywheel_nodding_velocity"] * 1e3
-    orders, amp = (np.asarray(a) for a in je.engine_order_spectrum(v))
-    amp_at = {float(o): float(a) for o, a in zip(orders, amp, strict=True) if o <= 5.0}
+    ce = _channels(elastic)
+    v, v_rigid = 1e3 * ce["flywheel_nodding_velocity"], 1e3 * c["flywheel_nodding_velocity"]
+    spectrum, spectrum_rigid = (
+        _orders(ce["flywheel_nodding_velocity"]),
+        _orders(c["flywheel_nodding_velocity"]),
+    )
+    amp_at = {o: a for o, a in spectrum.items() if o <= 5.0}
     top = max(amp_at.values())
     halves = {o: a for o, a in amp_at.items() if o % 1.0 == 0.5}
     listed = ", ".join(f"{o:g}: {a:.2f}" for o, a in amp_at.items() if o > 0)
     strong_halves = [o for o, a in halves.items() if a >= 0.1 * top]
+
+    def band(lo, hi, amps):
+        return float(np.sqrt(sum(a**2 for o, a in amps.items() if lo < o <= hi)))
+
+    low, high = band(0.0, 3.0, spectrum), band(3.0, 30.0, spectrum)
+    low_r, high_r = band(0.0, 3.0, spectrum_rigid), band(3.0, 30.0, spectrum_rigid)
+
+    def rms(x):
+        return float(np.sqrt(np.mean(x**2)))
+
     out["8"] = dict(
-        ours=f"Nodding velocity {v.min():.1f} to {v.max():.1f} mm/s "
-        f"(RMS {np.sqrt(np.mean(v**2)):.1f} mm/s); largest excursions at "
-        f"{theta[np.argmin(v)]:.0f} and {theta[np.argmax(v)]:.0f} deg. The trace repeats only "
-        "over the full 720 deg cycle.",
+        ours=f"Elastic crank and rod: nodding velocity {v.min():.1f} to {v.max():.1f} mm/s "
+        f"(RMS {rms(v):.1f} mm/s); largest excursions at {theta[np.argmin(v)]:.0f} and "
+        f"{theta[np.argmax(v)]:.0f} deg. Rigid bodies: {v_rigid.min():.1f} to "
+        f"{v_rigid.max():.1f} mm/s (RMS {rms(v_rigid):.1f} mm/s). The trace repeats only over "
+        "the full 720 deg cycle.",
         verdict="qualitative only: the paper gives no amplitude in its text and its measured "
         "trace (Fig 7) is not available here as numbers",
     )
     out["10"] = dict(
-        ours=f"Amplitude by engine order [mm/s] ({listed}). Half orders at or above 10 % of "
-        f"the largest line ({top:.2f} mm/s at order "
-        f"{max(amp_at, key=amp_at.get):g}): {', '.join(f'{o:g}' for o in strong_halves)}.",
+        ours=f"Elastic crank and rod, amplitude by engine order [mm/s] ({listed}). Half "
+        f"orders at or above 10 % of the largest line ({top:.2f} mm/s at order "
+        f"{max(amp_at, key=amp_at.get):g}): {', '.join(f'{o:g}' for o in strong_halves)}. "
+        f"RMS of the lines up to order 3 {low:.2f} mm/s (rigid {low_r:.2f}), orders 3-30 "
+        f"{high:.3f} mm/s (rigid {high_r:.3f}): the flexibility changes the content above "
+        f"the third order by {_pct(high, high_r):+.0f} % and below it by "
+        f"{_pct(low, low_r):+.1f} %.",
         verdict=(
             "agrees: half-order (four-stroke) lines are present"
             if 0.5 in strong_halves and 1.5 in strong_halves
@@ -700,8 +753,8 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def report(base, offset, engine, design, links, found, meta) -> str:
-    L, Lo = _losses(base), _losses(offset)
+def report(base, offset, elastic, engine, design, links, found, meta) -> str:
+    L, Lo, Le = _losses(base), _losses(offset), _losses(elastic)
     volume = float(displacement_volume(engine.geometry))
     c = _channels(base)
     speed_rpm = float(engine.operating.speed) / _RPM
@@ -717,17 +770,23 @@ def report(base, offset, engine, design, links, found, meta) -> str:
         f"- mode: {mode}; solver rtol = atol = {meta['rtol']:g}, {meta['n_save']} output "
         "points per cycle",
         f"- wall time: {meta['wall']:.0f} s in all (simulations: in line "
-        f"{meta['t_base']:.0f} s, offset {meta['t_offset']:.0f} s, compiles included)",
+        f"{meta['t_base']:.0f} s, offset {meta['t_offset']:.0f} s, elastic "
+        f"{meta['t_elastic']:.0f} s, compiles included)",
         f"- machine: {meta['machine']}; jax {jax.__version__}; commit {meta['commit']}",
         f"- engine: `je.presets.ricardo_e6()` at its operating point {speed_rpm:.0f} rpm, "
         f"{torque:.0f} N m (the paper's); coupled model (piston secondary motion, ring film, "
         "crank in three main bearings, friction everywhere). Crank-offset design: "
         f"`je.with_params(engine, crank_offset={meta['offset_mm'] * 1e-3:g})` "
-        f"({meta['offset_mm']:g} mm toward the thrust side).",
+        f"({meta['offset_mm']:g} mm toward the thrust side). Elastic model (Figs 8 and 10): "
+        "`je.presets.ricardo_e6(elastic_crank=True, elastic_rod=True)` (Craig-Bampton crank "
+        "and rod of `jaxengine.elastic`, as the paper's flexible crankshaft); the other "
+        "figures use the rigid bodies.",
         f"- runs: in line: mean speed {np.mean(c['speed']) / _RPM:.1f} rpm, brake torque "
         f"{L['load_work'] / (4 * np.pi):.2f} N m, kinetic-energy change over the kept cycle "
         f"{L['kinetic_energy_change']:.3f} J, ok {bool(base.ok)}; offset: mean speed "
-        f"{np.mean(np.asarray(offset.channels['speed'])) / _RPM:.1f} rpm, ok {bool(offset.ok)}",
+        f"{np.mean(np.asarray(offset.channels['speed'])) / _RPM:.1f} rpm, ok {bool(offset.ok)}; "
+        f"elastic: mean speed {np.mean(np.asarray(elastic.channels['speed'])) / _RPM:.1f} rpm, "
+        f"ok {bool(elastic.ok)}",
         "",
         "Crank angle: 0 = firing TDC, -360..-180 intake, -180..0 compression, 0..180 power, "
         "180..360 exhaust. Parameters the paper does not give are assumed and marked (A) in "
@@ -761,6 +820,8 @@ def report(base, offset, engine, design, links, found, meta) -> str:
                 f"{100 * b / total_b:.1f}",
                 f"{o:.4f}",
                 f"{_pct(o, b):+.2f}",
+                f"{Le[k]:.4f}",
+                f"{_pct(Le[k], b):+.2f}",
             )
         )
     md += [
@@ -775,6 +836,8 @@ def report(base, offset, engine, design, links, found, meta) -> str:
                 "FMEP [mbar]",
                 "share [%]",
                 f"offset {meta['offset_mm']:g} mm [J/cycle]",
+                "change [%]",
+                "elastic crank + rod [J/cycle]",
                 "change [%]",
             ),
             rows,
@@ -811,8 +874,10 @@ def report(base, offset, engine, design, links, found, meta) -> str:
         "- Figs 7 and 9 are measurements (the rig's vibrometer), not results of the model.",
         "- Figs 1-6 and 14 are diagrams of the model, and Fig 4's edge pressures are drawn by "
         "`experiments/tribology_laws.py`.",
-        "- The paper's elastic crankshaft modes (its 136-DOF model) are not in the simulated "
-        "model; the nodding figures come from the rigid crank on its bearing films.",
+        "- The paper's crankshaft FE model (136 DOF) is not given; ours is the beam model of "
+        "`jaxengine.elastic.components` with assumed (A) dimensions, reduced to 6 "
+        "Craig-Bampton modes (and the rod to stretch + 2 bending modes), so the nodding "
+        "amplitudes above the third order are ours, not the paper's.",
         "",
     ]
     return "\n".join(md)
@@ -849,9 +914,16 @@ def main(argv=None) -> None:
     offset = je.simulate(design, **settings)
     t_offset = time.perf_counter() - t
     print(f"offset: {t_offset:.0f} s, friction {float(offset.losses['total']):.4f} J", flush=True)
+    t = time.perf_counter()
+    elastic_engine = je.presets.ricardo_e6(elastic_crank=True, elastic_rod=True)
+    elastic = je.simulate(elastic_engine, **settings)
+    t_elastic = time.perf_counter() - t
+    print(
+        f"elastic: {t_elastic:.0f} s, friction {float(elastic.losses['total']):.4f} J", flush=True
+    )
 
-    links = draw(base, offset, engine, args.offset_mm, out / "paper", dpi=110)
-    found = checks(base, offset, engine)
+    links = draw(base, offset, elastic, engine, args.offset_mm, out / "paper", dpi=110)
+    found = checks(base, offset, elastic, engine)
     meta = dict(
         quick=args.quick,
         command=shlex.join(
@@ -861,13 +933,14 @@ def main(argv=None) -> None:
         n_save=settings["n_save"],
         t_base=t_base,
         t_offset=t_offset,
+        t_elastic=t_elastic,
         offset_mm=args.offset_mm,
         machine=f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, load average "
         f"{os.getloadavg()[0]:.1f} at the end (shared machine)",
         commit=_git_commit(),
     )
     meta["wall"] = time.perf_counter() - _T0
-    text = report(base, offset, engine, design, links, found, meta)
+    text = report(base, offset, elastic, engine, design, links, found, meta)
     (out / "REPORT.md").write_text(text)
     print(f"wrote {out / 'REPORT.md'} and {len(set(links.values()))} figures in {out / 'paper'}")
     print(f"wall time {meta['wall']:.0f} s")

@@ -1,9 +1,10 @@
-"""The experiments' `--quick` modes (ring-only model; elastic_bodies: two transient cycles of
-the coupled model), end to end: each runs, writes what its docstring lists, and its checks
+"""The experiments' `--quick` modes (ring-only model; elastic_bodies and reproduce_paper:
+two transient cycles of the coupled model), end to end: each runs, writes what its docstring lists, and its checks
 hold. Slow (a few minutes each on 2 cores)."""
 
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -99,3 +100,19 @@ def test_elastic_bodies_quick_stiff_limit_energy_balance_and_spectrum(tmp_path):
     assert change["3rd_to_30th"] > 2 * change["up_to_3rd"], change
     # the firing load compresses the rod (~ -76 um measured on the assumed shank)
     assert report["rod_stretch_um"][0] < -10.0
+
+
+@pytest.mark.slow
+def test_reproduce_paper_quick_covers_every_figure_with_a_verdict(tmp_path):
+    module = _script("reproduce_paper")
+    module.main(["--quick", "--out", str(tmp_path)])
+    report = (tmp_path / "REPORT.md").read_text()
+    for stem, (figs, _) in module.FIGS.items():
+        assert (tmp_path / "paper" / f"{stem}.png").stat().st_size > 10_000, stem
+        for fig in figs.split(", "):
+            verdict = next(
+                line for line in report.splitlines() if line.startswith(f"| Fig {fig} |")
+            )
+            assert verdict.split("|")[4].strip(), verdict
+    assert "elastic crank + rod" in report
+    assert not re.search(r"\bnan\b", report, flags=re.IGNORECASE)
