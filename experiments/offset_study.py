@@ -15,8 +15,10 @@ offset at several speeds and loads, found by gradients and checked by brute forc
    grid step), and the AD gradients against central differences of the sweep curve.
 
 Without `--quick` the coupled tribo-dynamic model at its periodic steady state is used
-(package default, rtol 1e-6); `--quick` uses the ring-only one-cycle model at two speeds
-and one load with 9 offsets (a couple of minutes on two cores; what CI runs). Both sweeps
+(package default, rtol 1e-6) at 3 speeds x 2 loads, crank offset -10..+30 mm in 33 steps
+of 1.25 mm (the friction still falls at +10 mm; the optima lie at +17..+26 mm) and pin
+offset +-2 mm; `--quick` uses the ring-only one-cycle model at two speeds and one load with
+9 offsets over +-10 mm (a couple of minutes on two cores; what CI runs). Both sweeps
 and the iteration write to DIR as they go; `--resume` continues an interrupted run.
 Writes DIR/offset_study.json and DIR/offset_losses.png, offset_optimum.png, pin_offset.png.
 """
@@ -35,7 +37,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import jaxengine as je
-from optim.problem import MODELS, RING_ONLY, default_bounds, simulate_design
+from optim.problem import MODELS, RING_ONLY, simulate_design
 from optim.records import add_wall_time, reset_wall_times, write_json
 from optim.sweep import grid, sweep
 
@@ -50,6 +52,7 @@ def _settings(quick: bool) -> dict:
             options=dict(RING_ONLY),
             speeds_rpm=(1200.0, 2400.0),
             loads_nm=(40.0,),
+            crank_mm=(-10.0, 10.0),
             crank_points=9,
             pin_points=5,
             pin_mm=2.0,
@@ -59,7 +62,8 @@ def _settings(quick: bool) -> dict:
         options=dict(MODELS["coupled"]),
         speeds_rpm=(1200.0, 1800.0, 2400.0),
         loads_nm=(20.0, 40.0),
-        crank_points=17,
+        crank_mm=(-10.0, 30.0),
+        crank_points=33,
         pin_points=9,
         pin_mm=2.0,
         chunk=17,
@@ -211,7 +215,7 @@ def main(argv=None) -> int:
     engine = je.presets.ricardo_e6()
     t_start = time.perf_counter()
 
-    lo, hi = default_bounds(engine, "crank_offset")
+    lo, hi = (1e-3 * v for v in cfg["crank_mm"])
     n_x = cfg["crank_points"]
     step = (hi - lo) / (n_x - 1)
     ranges = {

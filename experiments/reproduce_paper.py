@@ -698,6 +698,15 @@ PAPER_SAYS = {
 }
 
 EXPLAIN = {
+    "8": "The paper's trace comes from its elastic crankshaft, as ours does (the rigid trace "
+    "is drawn beside it). Our crank's beam dimensions are assumed (A) and its throw is soft "
+    "(static full-FE throw stiffness 5.2e8 N/m, experiments/elastic_bodies.py), so the "
+    "flexibility raises the nodding several times over the rigid bodies'; the paper's crank "
+    "FE model and its block mounting are not given.",
+    "10": "Above the third order the paper's model and its measurement part (unmodelled "
+    "valve train, gears, pumps); ours has the same omissions, and its content there is "
+    "set by the assumed crank and rod modes (340-1573 Hz crank, 756/2449 Hz rod bending, "
+    "orders 11-82 at 1800 rpm).",
     "11": "The bearing loads come from our assumed masses, balance weights, bearing span "
     "and clearance (presets.py, marked (A)); the journals' squeeze peaks follow the load "
     "reversals of that mechanism, which fall near but not only at the dead centres (the "
