@@ -906,6 +906,7 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--offset-mm", type=float, default=6.0, help="crank offset design")
     args = parser.parse_args(argv)
+    commit = _git_commit()  # before this run rewrites the committed figures
     out = Path(args.out or ("out/reproduce_quick" if args.quick else "experiments/results"))
     settings = (
         dict(cycles=2, rtol=1e-6, atol=1e-6, n_save=360)
@@ -946,7 +947,7 @@ def main(argv=None) -> None:
         offset_mm=args.offset_mm,
         machine=f"{platform.machine()}, {len(os.sched_getaffinity(0))} cores, load average "
         f"{os.getloadavg()[0]:.1f} at the end (shared machine)",
-        commit=_git_commit(),
+        commit=commit,
     )
     meta["wall"] = time.perf_counter() - _T0
     text = report(base, offset, elastic, engine, design, links, found, meta)
