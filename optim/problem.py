@@ -224,14 +224,20 @@ def engine_at(engine: je.Engine, values: dict) -> je.Engine:
     return je.with_params(engine, **values) if values else engine
 
 
-def point_quantities(engine, values: dict, options: dict | None, points=None):
+def point_quantities(engine, values: dict, options: dict | None, points=None, batch: str = "vmap"):
     """`quantities` of `engine` with design `values` (SI dict), at each operating point.
 
     Args:
         points: None (the engine's own operating point: each quantity a scalar) or a
-            (P, 2) array of (speed rad/s, load torque N m) evaluated with `vmap` (each
-            quantity shape (P,)).
+            (P, 2) array of (speed rad/s, load torque N m) (each quantity shape (P,)).
+        batch: how the points are evaluated: "vmap" (one batched simulation) or "map"
+            (`jax.lax.map`, one after the other). Reverse-mode derivatives need "map":
+            the batched reverse pass through the coupled model's periodic orbit comes
+            out wrong for some members (docs/validation.md, "vmap"), while its values
+            and forward-mode derivatives agree with the single-point ones.
     """
+    if batch not in ("vmap", "map"):
+        raise ValueError(f"batch={batch!r}: allowed 'vmap', 'map'")
     design = engine_at(engine, values)
 
     def one(e):
@@ -240,9 +246,11 @@ def point_quantities(engine, values: dict, options: dict | None, points=None):
     if points is None:
         return one(design)
     points = jnp.asarray(points, dtype=jnp.float64)
-    return jax.vmap(lambda sp, lt: one(je.with_params(design, speed=sp, load_torque=lt)))(
-        points[:, 0], points[:, 1]
-    )
+
+    def at(point):
+        return one(je.with_params(design, speed=point[0], load_torque=point[1]))
+
+    return jax.vmap(at)(points) if batch == "vmap" else jax.lax.map(at, points)
 
 
 def as_numpy(tree):
