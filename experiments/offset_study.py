@@ -83,8 +83,8 @@ def slope_program(options: dict):
         (value, ok), slope = jax.value_and_grad(loss, has_aux=True)(x)
         return value, slope, ok
 
-    # point by point (lax.map), not vmap: reverse mode through a batch of periodic orbits
-    # is wrong for some members (optim.problem.point_quantities)
+    # point by point (lax.map); the wrong 1200 rpm slopes of docs/validation.md ("vmap")
+    # appear this way too
     def program(engine, x, speed, load):
         return jax.lax.map(lambda a: one(engine, *a), (x, speed, load))
 

@@ -36,8 +36,9 @@ def _quantities(p, engine, options, points, keys=None, batch="vmap"):
 # Module-level programs (engine and points are arguments, options and keys static) so
 # every Pipeline of the same model shares one compilation per process.
 _values = jax.jit(lambda p, e, o, pts: _quantities(p, e, o, pts)[1], static_argnums=2)
-# the Jacobian runs the points one after the other: reverse mode through a batch of
-# periodic orbits is wrong for some members (problem.point_quantities)
+# the Jacobian runs the points one after the other (lax.map). Session 7 blamed batching
+# for wrong low-speed gradients, but they appear point by point too (docs/validation.md,
+# "vmap"); vmap would be faster, so this choice is open.
 _jacobian = jax.jit(
     jax.jacrev(lambda p, e, o, pts, keys: _quantities(p, e, o, pts, keys, "map"), has_aux=True),
     static_argnums=(2, 4),
@@ -52,8 +53,7 @@ class Pipeline:
         engine: the base engine (SI); the design vector replaces its design parameters.
         options: `je.simulate` keyword arguments (see `problem.simulate_design`).
         points: None or (P, 2) (speed rad/s, load torque N m): values batched with
-            `vmap`, the Jacobian point by point (`jax.lax.map`; see
-            `problem.point_quantities`).
+            `vmap`, the Jacobian point by point (`jax.lax.map`).
     """
 
     def __init__(self, engine: je.Engine, options: dict | None = None, points=None):

@@ -231,10 +231,7 @@ def point_quantities(engine, values: dict, options: dict | None, points=None, ba
         points: None (the engine's own operating point: each quantity a scalar) or a
             (P, 2) array of (speed rad/s, load torque N m) (each quantity shape (P,)).
         batch: how the points are evaluated: "vmap" (one batched simulation) or "map"
-            (`jax.lax.map`, one after the other). Reverse-mode derivatives need "map":
-            the batched reverse pass through the coupled model's periodic orbit comes
-            out wrong for some members (docs/validation.md, "vmap"), while its values
-            and forward-mode derivatives agree with the single-point ones.
+            (`jax.lax.map`, one after the other: less memory, no batching).
     """
     if batch not in ("vmap", "map"):
         raise ValueError(f"batch={batch!r}: allowed 'vmap', 'map'")
