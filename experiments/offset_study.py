@@ -8,7 +8,7 @@ offset at several speeds and loads, found by gradients and checked by brute forc
    (speed x load grid), and one of pin offset at the base point (1800 rpm, 40 N m):
    losses of every conjunction and the slap energy (`optim.problem.quantities`).
 2. The optimum crank offset at every operating point by a bracketing secant iteration on
-   dL/dx from `jax.grad` (point by point; no sweep values used),
+   dL/dx from `jax.grad` (vmapped over the operating points; no sweep values used),
    stopped when the step is below 1 % of the sweep's grid step or at a bound whose
    gradient points outward (a KKT point).
 3. The check: each gradient optimum against the sweep's brute-force minimum (within one
@@ -71,8 +71,8 @@ def _settings(quick: bool) -> dict:
 
 
 def slope_program(options: dict):
-    """jit(lax.map(x, speed, load -> (total loss J, dL/dx J/m, ok))) over operating
-    points, x the crank offset [m]."""
+    """jit(vmap(x, speed, load -> (total loss J, dL/dx J/m, ok))) over operating points,
+    x the crank offset [m]."""
 
     def one(engine, x, speed, load):
         def loss(x):
@@ -83,12 +83,7 @@ def slope_program(options: dict):
         (value, ok), slope = jax.value_and_grad(loss, has_aux=True)(x)
         return value, slope, ok
 
-    # point by point (lax.map); the wrong 1200 rpm slopes of docs/validation.md ("vmap")
-    # appear this way too
-    def program(engine, x, speed, load):
-        return jax.lax.map(lambda a: one(engine, *a), (x, speed, load))
-
-    return jax.jit(program)
+    return jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0)))
 
 
 def secant_step(x, g, lo, hi, bracket, step0):

@@ -4,7 +4,7 @@ speed-load map, as heat maps.
     python experiments/sensitivity_map.py [--quick] [--out DIR] [--resume]
 
 At every operating point (speed x load grid) one reverse-mode pass (`optim.pipeline`,
-`jax.jacrev` of the total friction loss, point by point over the loads of one speed) gives
+`jax.jacrev` of the total friction loss, vmapped over the loads of one speed) gives
 dL/dp for all of `je.DESIGN_PARAMS`; the map shows S = (p / L) dL/dp, the percentage
 change of the loss per percent change of the parameter (for a parameter whose preset
 value is zero, the crank and pin offsets, S = (1 mm / L) dL/dp: the relative change per
@@ -66,7 +66,7 @@ def normalisers(engine: je.Engine) -> np.ndarray:
 
 def compute(engine, options, speeds, loads, path: Path, resume: bool) -> dict:
     """loss (S, L) [J], gradient (S, L, P) [J per SI unit] over `COLUMNS`, ok (S, L), one
-    speed a call (its loads one after the other, `optim.pipeline`)."""
+    speed a call (its loads vmapped)."""
     n_s, n_l, n_p = len(speeds), len(loads), len(COLUMNS)
     data = dict(
         loss=np.full((n_s, n_l), np.nan),

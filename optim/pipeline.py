@@ -24,10 +24,10 @@ def design_vector(engine: je.Engine) -> np.ndarray:
     return np.array([float(je.get_param(engine, n)) for n in je.design_params(engine)])
 
 
-def _quantities(p, engine, options, points, keys=None, batch="vmap"):
+def _quantities(p, engine, options, points, keys=None):
     """(the quantities named `keys` (all when None), (all quantities, ok))."""
     values = dict(zip(je.design_params(engine), p, strict=True))
-    q = point_quantities(engine, values, dict(options), points, batch)
+    q = point_quantities(engine, values, dict(options), points)
     ok = q.pop("ok")
     wanted = q if keys is None else {k: q[k] for k in keys if k in q}
     return wanted, (q, ok)
@@ -36,13 +36,7 @@ def _quantities(p, engine, options, points, keys=None, batch="vmap"):
 # Module-level programs (engine and points are arguments, options and keys static) so
 # every Pipeline of the same model shares one compilation per process.
 _values = jax.jit(lambda p, e, o, pts: _quantities(p, e, o, pts)[1], static_argnums=2)
-# the Jacobian runs the points one after the other (lax.map). Session 7 blamed batching
-# for wrong low-speed gradients, but they appear point by point too (docs/validation.md,
-# "vmap"); vmap would be faster, so this choice is open.
-_jacobian = jax.jit(
-    jax.jacrev(lambda p, e, o, pts, keys: _quantities(p, e, o, pts, keys, "map"), has_aux=True),
-    static_argnums=(2, 4),
-)
+_jacobian = jax.jit(jax.jacrev(_quantities, has_aux=True), static_argnums=(2, 4))
 
 
 class Pipeline:
@@ -52,8 +46,7 @@ class Pipeline:
     Args:
         engine: the base engine (SI); the design vector replaces its design parameters.
         options: `je.simulate` keyword arguments (see `problem.simulate_design`).
-        points: None or (P, 2) (speed rad/s, load torque N m): values batched with
-            `vmap`, the Jacobian point by point (`jax.lax.map`).
+        points: None or (P, 2) (speed rad/s, load torque N m) evaluated with `vmap`.
     """
 
     def __init__(self, engine: je.Engine, options: dict | None = None, points=None):

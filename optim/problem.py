@@ -224,17 +224,14 @@ def engine_at(engine: je.Engine, values: dict) -> je.Engine:
     return je.with_params(engine, **values) if values else engine
 
 
-def point_quantities(engine, values: dict, options: dict | None, points=None, batch: str = "vmap"):
+def point_quantities(engine, values: dict, options: dict | None, points=None):
     """`quantities` of `engine` with design `values` (SI dict), at each operating point.
 
     Args:
         points: None (the engine's own operating point: each quantity a scalar) or a
-            (P, 2) array of (speed rad/s, load torque N m) (each quantity shape (P,)).
-        batch: how the points are evaluated: "vmap" (one batched simulation) or "map"
-            (`jax.lax.map`, one after the other: less memory, no batching).
+            (P, 2) array of (speed rad/s, load torque N m) evaluated with `vmap` (each
+            quantity shape (P,)).
     """
-    if batch not in ("vmap", "map"):
-        raise ValueError(f"batch={batch!r}: allowed 'vmap', 'map'")
     design = engine_at(engine, values)
 
     def one(e):
@@ -243,11 +240,9 @@ def point_quantities(engine, values: dict, options: dict | None, points=None, ba
     if points is None:
         return one(design)
     points = jnp.asarray(points, dtype=jnp.float64)
-
-    def at(point):
-        return one(je.with_params(design, speed=point[0], load_torque=point[1]))
-
-    return jax.vmap(at)(points) if batch == "vmap" else jax.lax.map(at, points)
+    return jax.vmap(lambda sp, lt: one(je.with_params(design, speed=sp, load_torque=lt)))(
+        points[:, 0], points[:, 1]
+    )
 
 
 def as_numpy(tree):

@@ -1,6 +1,6 @@
 """The experiments' `--quick` modes (ring-only model; elastic_bodies and reproduce_paper:
-two transient cycles of the coupled model), end to end: each runs, writes what its docstring lists, and its checks
-hold. Slow (a few minutes each on 2 cores)."""
+two transient cycles of the coupled model), end to end: each runs, writes what its
+docstring lists, and its checks hold. Slow (a few minutes each on 2 cores)."""
 
 import importlib.util
 import json

@@ -10,8 +10,6 @@ from __future__ import annotations
 import subprocess
 import sys
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -214,33 +212,21 @@ def test_gradients_and_sensitivity_match_central_differences(engine, tmp_path):
 
 @pytest.mark.slow
 def test_duty_cycle_gradient_vmapped_over_speeds_matches_single_points(engine):
-    """Reverse mode over a vmapped batch of operating points whose members step
-    differently (the faster engine takes more steps), which once gave wrong batched
-    derivatives (ring-only transient model), and the Pipeline's point-by-point Jacobian
-    of the duty-cycle objective: both equal the single points'."""
-    from optim.pipeline import _quantities
-
+    """The duty-cycle objective vmaps the operating points; its members step differently
+    (the faster engine takes more steps), which once gave wrong batched derivatives."""
     rpm = 2 * np.pi / 60
     points = np.array([[1200 * rpm, 40.0], [2400 * rpm, 40.0]])
-    pipeline = Pipeline(engine, ACCURATE, points)
-    _, jac, ok = pipeline.jacobian(pipeline.p0, keys=("loss_ring",))
+    batched = Pipeline(engine, ACCURATE, points)
+    _, jac, ok = batched.jacobian(batched.p0, keys=("loss_ring",))
     assert np.all(ok)
-    static = tuple(sorted(ACCURATE.items()))
-    vmapped = jax.jit(
-        jax.jacrev(
-            lambda p: _quantities(p, engine, static, points, ("loss_ring",), "vmap"),
-            has_aux=True,
-        )
-    )(jnp.asarray(pipeline.p0))[0]
     columns = [je.DESIGN_PARAMS.index(n) for n in ("crank_offset", "ring_tension")]
     for i, (speed, load) in enumerate(points):
         single = Pipeline(je.with_params(engine, speed=speed, load_torque=load), ACCURATE)
         p = np.array(single.p0)
         _, one, _ = single.jacobian(p, keys=("loss_ring",))
-        for batch in (jac, vmapped):
-            np.testing.assert_allclose(
-                np.asarray(batch["loss_ring"])[i, columns], one["loss_ring"][columns], rtol=1e-4
-            )
+        np.testing.assert_allclose(
+            jac["loss_ring"][i, columns], one["loss_ring"][columns], rtol=1e-4
+        )
 
 
 def test_beam_dimensions_are_design_variables_only_of_an_elastic_body(engine):
