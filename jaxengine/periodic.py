@@ -18,21 +18,51 @@ ys = G(z*, p) the saved states of the kept cycle, a cotangent (zbar, ysbar) pull
     pbar = G_p^T ysbar + F_p^T lam,   F_z^T lam = -(zbar + G_z^T ysbar),
 
 written as a `custom_vjp`, so `jax.grad` of any cycle quantity is the gradient of the
-*periodic* state, not of a truncated transient. F_z and G_z come from one forward-mode
-pass through the kept cycle (a tangent per component of z, `diffrax.ForwardMode`); the
-p-terms from one reverse-mode pass (`diffrax.RecursiveCheckpointAdjoint`).
+*periodic* state, not of a truncated transient. F_z, G_z, F_p and G_p all come from one
+forward-mode pass through the kept cycle (`diffrax.ForwardMode`): one tangent per
+component of z and one per scalar of each engine parameter being differentiated (the
+custom_vjp's `symbolic_zeros` tells which), so a gradient with respect to k parameters
+costs n_z + k tangents and no reverse pass through the solver.
+
+The tangent pass runs at a tolerance 100x tighter than the primal cycle
+(`Numerics.tangent_tol_ratio`, with more steps allowed): the step controller watches the
+state, not its tangents, and near firing TDC at low speed the ring film rides on its
+asperities, where the film-rate law is extremely stiff and curved (its second directional
+derivative along the 1200 rpm / 20 N m orbit peaks at 4.6e12x its cycle median); a
+Rosenbrock step's tangent carries a term in that curvature times the step, so at the
+primal tolerance an unlucky step sequence can wreck the tangent while the state stays
+accurate. Measured on the offset study's vmapped slope program (crank offset 0, points
+1200 rpm / 20 and 40 N m, 2400 / 20): d(friction)/d(crank offset) at 1200 / 20 was 5.7e5
+J/m with the tangents at rtol 1e-6 and -21.71 J/m at 1e-8 (central differences of the
+sweep, 2.5 mm apart: -21.80); the other two points unchanged (-21.49, -34.11).
+
+Why forward mode for the p-terms, not a reverse pass (`diffrax.RecursiveCheckpointAdjoint`)
+as before: a reverse pass has no tolerance of its own to tighten, and its result depends
+on how many checkpoints it keeps, which the exact adjoint of the discrete solve would not
+(one cycle from the 1200 / 20 orbit: -22.7995 J/m with the default checkpoints, -22.8022
+with every step stored; from the orbit perturbed by 1e-7, 8.9e12 and -22.62 J/m, against
+-22.80 by forward mode and by central differences); docs/validation.md, "Wrong
+gradients at 1200 rpm".
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import NamedTuple
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import (
+    CustomVJPPrimal,
+    SymbolicZero,
+    custom_vjp_primal_tree_values,
+)
 
-from .simulate import initial_state, integrate_cycle, setup
+from .params import Engine
+from .simulate import Numerics, initial_state, integrate_cycle, setup
 
 _MAX_STEP_RATIO = 10.0  # largest Broyden step, in fixed-point steps (RMS)
 
@@ -105,6 +135,32 @@ def _broyden(engine, mechanism, drive, numerics) -> Orbit:
     return Orbit(z, ys, _rms(f), result, n_acc, n_rej, k)
 
 
+TANGENT_STEP_FACTOR = 4  # steps of Rodas4 grow as tol^(-1/4): 100x tighter, ~3.2x steps
+
+
+def tangent_numerics(numerics: Numerics) -> Numerics:
+    """The solver settings of the tangent pass: tolerances times `tangent_tol_ratio`."""
+    ratio = numerics.tangent_tol_ratio
+    return dataclasses.replace(
+        numerics,
+        rtol=max(numerics.rtol * ratio, 1e-12),
+        atol=max(numerics.atol * ratio, 1e-12),
+        max_steps=numerics.max_steps * TANGENT_STEP_FACTOR,
+    )
+
+
+class _Tangents(eqx.Module):
+    """Residuals of `periodic_orbit`'s forward rule: the tangents of the kept cycle."""
+
+    z: jax.Array  # the orbit
+    ys_dz: jax.Array  # (n_z, *ys.shape): d ys / d z_j
+    f_dz: jax.Array  # (n_z, n_z): d F / d z_j
+    ys_dp: jax.Array  # (n_p, *ys.shape): d ys / d p_k over the differentiated scalars
+    f_dp: jax.Array  # (n_p, n_z)
+    zero_engine: Engine  # zeros shaped like the engine: the cotangent of the others
+    active: tuple[int, ...] = eqx.field(static=True)  # leaves being differentiated
+
+
 @functools.partial(jax.custom_vjp, nondiff_argnums=(1, 2, 3))
 def periodic_orbit(engine, mechanism, drive, numerics) -> Orbit:
     """The periodic orbit of the engine and its kept cycle (implicitly differentiable)."""
@@ -112,30 +168,57 @@ def periodic_orbit(engine, mechanism, drive, numerics) -> Orbit:
 
 
 def _orbit_fwd(engine, mechanism, drive, numerics):
+    is_record = lambda x: isinstance(x, CustomVJPPrimal)  # noqa: E731
+    records = jax.tree.leaves(engine, is_leaf=is_record)
+    engine = custom_vjp_primal_tree_values(engine)
+    leaves, treedef = jax.tree.flatten(engine)
+    active = tuple(i for i, r in enumerate(records) if r.perturbed)
     orbit = _broyden(engine, mechanism, drive, numerics)
 
-    def saved_and_residual(z):
-        ys, f, _ = _cycle(z, engine, mechanism, drive, numerics, diffrax.ForwardMode())
+    def with_active(p):
+        """The engine with the differentiated leaves taken from the flat vector p."""
+        new, offset = list(leaves), 0
+        for i in active:
+            size = jnp.size(leaves[i])
+            new[i] = p[offset : offset + size].reshape(jnp.shape(leaves[i]))
+            offset += size
+        return jax.tree.unflatten(treedef, new)
+
+    tight = tangent_numerics(numerics)
+
+    def saved_and_residual(z, p):
+        ys, f, _ = _cycle(z, with_active(p), mechanism, drive, tight, diffrax.ForwardMode())
         return ys, f
 
-    basis = jnp.eye(orbit.z.shape[0], dtype=orbit.z.dtype)
-    ys_dz, f_dz = jax.vmap(lambda v: jax.jvp(saved_and_residual, (orbit.z,), (v,))[1])(basis)
-    return orbit, (orbit.z, ys_dz, f_dz, engine)
+    p = jnp.concatenate([jnp.ravel(leaves[i]) for i in active] + [jnp.zeros(0)])
+    n_z = orbit.z.shape[0]
+    basis = jnp.eye(n_z + p.shape[0], dtype=orbit.z.dtype)
+    ys_d, f_d = jax.vmap(
+        lambda v: jax.jvp(saved_and_residual, (orbit.z, p), (v[:n_z], v[n_z:]))[1]
+    )(basis)
+    zero_engine = jax.tree.map(jnp.zeros_like, engine)
+    saved = _Tangents(orbit.z, ys_d[:n_z], f_d[:n_z], ys_d[n_z:], f_d[n_z:], zero_engine, active)
+    return orbit, saved
+
+
+def _dense(cotangent, like):
+    return jnp.zeros_like(like) if isinstance(cotangent, SymbolicZero) else cotangent
 
 
 def _orbit_bwd(mechanism, drive, numerics, saved, cotangent):
-    z, ys_dz, f_dz, engine = saved
-    z_bar, ys_bar = cotangent.z, cotangent.ys
-    jacobian = f_dz.T  # dF_i/dz_j: row j of f_dz is the tangent of F along e_j
-    z_total = z_bar + jnp.tensordot(ys_dz, ys_bar, axes=ys_bar.ndim)  # zbar + G_z^T ysbar
+    z_bar = _dense(cotangent.z, saved.z)
+    ys_bar = _dense(cotangent.ys, saved.ys_dz[0])
+    jacobian = saved.f_dz.T  # dF_i/dz_j: row j of f_dz is the tangent of F along e_j
+    z_total = z_bar + jnp.tensordot(saved.ys_dz, ys_bar, axes=ys_bar.ndim)  # zbar + G_z^T ysbar
     lam = jnp.linalg.solve(jacobian.T, -z_total)
+    p_bar = jnp.tensordot(saved.ys_dp, ys_bar, axes=ys_bar.ndim) + saved.f_dp @ lam
+    leaves, treedef = jax.tree.flatten(saved.zero_engine)
+    offset = 0
+    for i in saved.active:
+        size = leaves[i].size
+        leaves[i] = p_bar[offset : offset + size].reshape(leaves[i].shape)
+        offset += size
+    return (jax.tree.unflatten(treedef, leaves),)
 
-    def saved_and_residual(e):
-        ys, f, _ = _cycle(z, e, mechanism, drive, numerics, diffrax.RecursiveCheckpointAdjoint())
-        return ys, f
 
-    _, pullback = jax.vjp(saved_and_residual, engine)
-    return (pullback((ys_bar, lam))[0],)
-
-
-periodic_orbit.defvjp(_orbit_fwd, _orbit_bwd)
+periodic_orbit.defvjp(_orbit_fwd, _orbit_bwd, symbolic_zeros=True)

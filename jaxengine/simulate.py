@@ -41,6 +41,9 @@ class Numerics(eqx.Module):
         warmup_cycles: plain transient cycles from rest before Broyden starts learning.
         solver: "rodas4" (default: Rosenbrock, one Jacobian and LU per step,
             `jaxengine.rodas`) or "kvaerno5" (diffrax's ESDIRK with Newton iterations).
+        tangent_tol_ratio: the periodic gradient's tangent pass through the kept cycle
+            runs at rtol and atol times this (floored at 1e-12), with max_steps times
+            `TANGENT_STEP_FACTOR` (`periodic`: why a tighter pass).
     """
 
     rtol: float = eqx.field(static=True, default=1e-6)
@@ -51,6 +54,7 @@ class Numerics(eqx.Module):
     max_newton: int = eqx.field(static=True, default=30)
     warmup_cycles: int = eqx.field(static=True, default=1)
     solver: str = eqx.field(static=True, default="rodas4")
+    tangent_tol_ratio: float = eqx.field(static=True, default=1e-2)
 
 
 class Layout(eqx.Module):

@@ -116,3 +116,40 @@ def test_reproduce_paper_quick_covers_every_figure_with_a_verdict(tmp_path):
             assert verdict.split("|")[4].strip(), verdict
     assert "elastic crank + rod" in report
     assert not re.search(r"\bnan\b", report, flags=re.IGNORECASE)
+
+
+@pytest.mark.slow
+def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep():
+    """jax.grad of the coupled model's periodic total friction w.r.t. crank offset at 0 mm,
+    vmapped over (1200 rpm, 20 N m), (1200, 40), (2400, 20) (the offset study's slope
+    program), against central differences of the committed crank-offset sweep (+-1.25 mm).
+    Before session 8 the 1200 / 20 member came out 5.7e5 J/m (tangents at the primal
+    tolerance) or 1.3e14 J/m (reverse pass); docs/validation.md, "Wrong gradients at 1200 rpm".
+    About 6 minutes on 2 cores."""
+    import jax.numpy as jnp
+
+    import jaxengine as je
+    from optim.problem import MODELS
+
+    sweep = np.load(_EXPERIMENTS / "results" / "offset_study" / "crank_sweep" / "sweep.npz")
+    designs, loss = sweep["designs"], sweep["q_loss_total"]
+    rpm = 2 * np.pi / 60
+    points = [(1200.0, 20.0), (1200.0, 40.0), (2400.0, 20.0)]
+    slopes = _script("offset_study").slope_program(dict(MODELS["coupled"]))
+    speeds = jnp.array([s for s, _ in points]) * rpm
+    loads = jnp.array([lo for _, lo in points])
+    value, slope, ok = (
+        np.asarray(a) for a in slopes(je.presets.ricardo_e6(), jnp.zeros(3), speeds, loads)
+    )
+    assert np.all(ok)
+    for k, (speed, load) in enumerate(points):
+        at = np.isclose(designs[:, 0], speed * rpm) & np.isclose(designs[:, 1], load)
+        x, l = designs[at, 2], loss[at]
+        i = int(np.argmin(np.abs(x)))
+        assert x[i] == 0.0 and l[i] == pytest.approx(value[k], rel=1e-5)  # 6e-7 measured
+        order = np.argsort(x)
+        x, l = x[order], l[order]
+        i = int(np.searchsorted(x, 0.0))
+        fd = (l[i + 1] - l[i - 1]) / (x[i + 1] - x[i - 1])
+        # the 2.5 mm span carries the loss's curvature: measured 0.4-0.6 % apart
+        assert slope[k] == pytest.approx(fd, rel=0.02), (speed, load, slope[k], fd)
