@@ -161,6 +161,17 @@ class _Tangents(eqx.Module):
     active: tuple[int, ...] = eqx.field(static=True)  # leaves being differentiated
 
 
+def _spliced(leaves, treedef, active, flat):
+    """The pytree of `leaves` with leaves `active` (indices) taken in turn from the flat
+    vector `flat` (each reshaped to its leaf's shape)."""
+    new, offset = list(leaves), 0
+    for i in active:
+        size = jnp.size(leaves[i])
+        new[i] = flat[offset : offset + size].reshape(jnp.shape(leaves[i]))
+        offset += size
+    return jax.tree.unflatten(treedef, new)
+
+
 @functools.partial(jax.custom_vjp, nondiff_argnums=(1, 2, 3))
 def periodic_orbit(engine, mechanism, drive, numerics) -> Orbit:
     """The periodic orbit of the engine and its kept cycle (implicitly differentiable)."""
@@ -175,19 +186,11 @@ def _orbit_fwd(engine, mechanism, drive, numerics):
     active = tuple(i for i, r in enumerate(records) if r.perturbed)
     orbit = _broyden(engine, mechanism, drive, numerics)
 
-    def with_active(p):
-        """The engine with the differentiated leaves taken from the flat vector p."""
-        new, offset = list(leaves), 0
-        for i in active:
-            size = jnp.size(leaves[i])
-            new[i] = p[offset : offset + size].reshape(jnp.shape(leaves[i]))
-            offset += size
-        return jax.tree.unflatten(treedef, new)
-
     tight = tangent_numerics(numerics)
 
     def saved_and_residual(z, p):
-        ys, f, _ = _cycle(z, with_active(p), mechanism, drive, tight, diffrax.ForwardMode())
+        e = _spliced(leaves, treedef, active, p)  # the differentiated leaves from p
+        ys, f, _ = _cycle(z, e, mechanism, drive, tight, diffrax.ForwardMode())
         return ys, f
 
     p = jnp.concatenate([jnp.ravel(leaves[i]) for i in active] + [jnp.zeros(0)])
@@ -213,12 +216,7 @@ def _orbit_bwd(mechanism, drive, numerics, saved, cotangent):
     lam = jnp.linalg.solve(jacobian.T, -z_total)
     p_bar = jnp.tensordot(saved.ys_dp, ys_bar, axes=ys_bar.ndim) + saved.f_dp @ lam
     leaves, treedef = jax.tree.flatten(saved.zero_engine)
-    offset = 0
-    for i in saved.active:
-        size = leaves[i].size
-        leaves[i] = p_bar[offset : offset + size].reshape(leaves[i].shape)
-        offset += size
-    return (jax.tree.unflatten(treedef, leaves),)
+    return (_spliced(leaves, treedef, saved.active, p_bar),)
 
 
 periodic_orbit.defvjp(_orbit_fwd, _orbit_bwd, symbolic_zeros=True)

@@ -144,12 +144,10 @@ def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep():
     assert np.all(ok)
     for k, (speed, load) in enumerate(points):
         at = np.isclose(designs[:, 0], speed * rpm) & np.isclose(designs[:, 1], load)
-        x, l = designs[at, 2], loss[at]
-        i = int(np.argmin(np.abs(x)))
-        assert x[i] == 0.0 and l[i] == pytest.approx(value[k], rel=1e-5)  # 6e-7 measured
-        order = np.argsort(x)
-        x, l = x[order], l[order]
+        order = np.argsort(designs[at, 2])
+        x, l = designs[at, 2][order], loss[at][order]
         i = int(np.searchsorted(x, 0.0))
+        assert x[i] == 0.0 and l[i] == pytest.approx(value[k], rel=1e-5)  # 6e-7 measured
         fd = (l[i + 1] - l[i - 1]) / (x[i + 1] - x[i - 1])
         # the 2.5 mm span carries the loss's curvature: measured 0.4-0.6 % apart
         assert slope[k] == pytest.approx(fd, rel=0.02), (speed, load, slope[k], fd)
