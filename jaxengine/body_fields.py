@@ -12,14 +12,13 @@ is `e` whatever the base.
 from __future__ import annotations
 
 import dataclasses
-from decimal import Decimal
 
 import jax.numpy as jnp
 import numpy as np
 
 from .elastic.flex import ElasticCrank, ElasticRod
 from .params import _at
-from .units import UNITS, ConfigError, Field, check_field, to_si, to_toml
+from .units import UNITS, ConfigError, Field, check_field, number_to_si, to_toml
 
 BODIES = {"crankshaft": ElasticCrank, "connecting_rod": ElasticRod}
 """TOML section -> the elastic body it builds (the Engine attribute of the same name)."""
@@ -147,9 +146,9 @@ def from_table(section: str, table: dict, base, prefix: str = ""):
                         f"{prefix}{field.path}: expected a list of {field.length} numbers, "
                         f"each {field.allowed()}"
                     )
-                value = jnp.asarray([_si(x, field, prefix) for x in raw])
+                value = jnp.asarray([number_to_si(x, field, prefix) for x in raw])
             else:
-                value = jnp.asarray(_si(raw, field, prefix))
+                value = jnp.asarray(number_to_si(raw, field, prefix))
             check_field(field, value, prefix)
             body = _replace(body, path, value)
         elif key in counts:
@@ -166,15 +165,6 @@ def from_table(section: str, table: dict, base, prefix: str = ""):
                 f"{section}.{key}",
             )
     return body
-
-
-def _si(raw, field: Field, prefix: str) -> float:
-    if isinstance(raw, bool) or not isinstance(raw, int | Decimal | float):
-        raise ConfigError(
-            f"{prefix}{field.path} = {raw!s}: expected a number; allowed {field.allowed()}",
-            field.path,
-        )
-    return to_si(raw, field.unit)
 
 
 def to_table(section: str, body) -> dict:

@@ -141,10 +141,7 @@ def _engine(config_path: str | None, overrides: dict):
         path = Path(config_path)
         engine = config.load(path, calibrate=False)
         fixed = _fixes_heat_release(path)
-    try:
-        engine = params.with_params(engine, **overrides)
-    except KeyError as exc:  # a beam dimension of a body the engine has rigid
-        raise config.ConfigError(str(exc).strip("\"'")) from None
+    engine = params.with_params(engine, **overrides)  # ParamNameError is a ConfigError
     config.validate(engine)
     return engine if fixed else gas.calibrate_heat_release(engine)
 

@@ -26,7 +26,17 @@ import tomli_w
 
 from . import body_fields, units
 from .params import _ELASTIC_PATHS, _PARAM_PATHS, Engine
-from .units import FIELDS, GROUPS, ConfigError, Field, check_field, to_si, to_toml
+from .units import (
+    FIELDS,
+    GROUPS,
+    ConfigError,
+    Field,
+    check_field,
+    number_to_si,
+    show_raw,
+    to_si,
+    to_toml,
+)
 
 __all__ = [
     "DESIGN_PARAM_UNITS",
@@ -116,40 +126,20 @@ def _resolve(section: str, key: str, prefix: str) -> Field:
 # ---------------------------------------------------------------- values
 
 
-def _show_raw(raw) -> str:
-    """A TOML value as the user wrote it, shortened for a one-line message."""
-    if isinstance(raw, bool):
-        return "true" if raw else "false"
-    text = repr(raw) if isinstance(raw, str) else str(raw)
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
-def _number(raw, field: Field, prefix: str, what: str = "a number") -> float:
-    """One TOML number in the field's unit to SI; bools, strings and lists are errors."""
-    if isinstance(raw, bool) or not isinstance(raw, int | Decimal):
-        kind = "true/false" if isinstance(raw, bool) else type(raw).__name__
-        raise ConfigError(
-            f"{prefix}{field.path} = {_show_raw(raw)}: wrong type ({kind}), expected {what}; "
-            f"allowed {field.allowed()}",
-            field.path,
-        )
-    return to_si(raw, field.unit)
-
-
 def _value(raw, field: Field, prefix: str):
     """The SI value of a TOML value: a float, a tuple (positions), an array or None (trace)."""
     if field.length is None:
-        return _number(raw, field, prefix)
+        return number_to_si(raw, field, prefix)
     what = f"a list of {field.length or 'at least 2'} numbers"
     n_ok = isinstance(raw, list) and (len(raw) == field.length or field.length == 0)
     if not n_ok:
         got = f"{len(raw)} numbers" if isinstance(raw, list) else type(raw).__name__
         raise ConfigError(
-            f"{prefix}{field.path} = {_show_raw(raw)}: {got}, expected {what}; "
+            f"{prefix}{field.path} = {show_raw(raw)}: {got}, expected {what}; "
             f"allowed each {field.allowed()}",
             field.path,
         )
-    values = [_number(x, field, prefix, what) for x in raw]
+    values = [number_to_si(x, field, prefix, what) for x in raw]
     if field.length == 0:  # the measured trace; [] selects the Wiebe model
         return jnp.asarray(np.array(values, dtype=np.float64)) if values else None
     return tuple(values)
@@ -159,7 +149,7 @@ def _csv_trace(raw, folder: Path | None, prefix: str):
     """The measured pressure trace [Pa] named by `measured_pressure_csv`."""
     key = f"combustion.{_CSV_KEY}"
     if not isinstance(raw, str):
-        raise ConfigError(f"{prefix}{key} = {_show_raw(raw)}: expected a file name in quotes", key)
+        raise ConfigError(f"{prefix}{key} = {show_raw(raw)}: expected a file name in quotes", key)
     path = Path(raw) if folder is None or Path(raw).is_absolute() else folder / raw
     from .gas import load_pressure_trace  # lazy: gas imports the whole model
 

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from .elastic.flex import ElasticCrank, ElasticRod
+from .units import ParamNameError
 
 jax.config.update("jax_enable_x64", True)
 
@@ -316,10 +317,11 @@ def _check_name(name: str, engine: Engine) -> tuple[str, ...]:
     if name in _ELASTIC_PATHS:
         path = _ELASTIC_PATHS[name]
         if getattr(engine, path[0]) is None:
-            raise KeyError(
+            raise ParamNameError(
                 f"design parameter {name!r} needs an elastic {path[0]} (presets.ricardo_e6("
                 f"elastic_{'crank' if path[0] == 'crankshaft' else 'rod'}=True), or the "
-                f"TOML section [{path[0]}])"
+                f"TOML section [{path[0]}])",
+                name,
             )
         return path
     import difflib
@@ -327,7 +329,9 @@ def _check_name(name: str, engine: Engine) -> tuple[str, ...]:
     known = DESIGN_PARAMS + ELASTIC_DESIGN_PARAMS
     close = difflib.get_close_matches(name, known, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    raise KeyError(f"unknown design parameter {name!r}{hint}; known: {', '.join(known)}")
+    raise ParamNameError(
+        f"unknown design parameter {name!r}{hint}; known: {', '.join(known)}", name
+    )
 
 
 def _at(obj, path):

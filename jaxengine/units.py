@@ -35,6 +35,14 @@ class ConfigError(ValueError):
         self.key = key
 
 
+class ParamNameError(ConfigError, KeyError):
+    """A design parameter name that is unknown, or names a beam dimension of a body the
+    engine has rigid. A `ConfigError` (one-line message for the CLI and optim) and a
+    `KeyError` (a name lookup that failed), so callers catching either see it."""
+
+    __str__ = ValueError.__str__  # KeyError's would quote the message
+
+
 @dataclass(frozen=True)
 class Unit:
     """A unit as written in a key suffix.
@@ -244,6 +252,27 @@ def to_si(x: int | float | Decimal | str, unit: Unit) -> float:
         return float(x)
     exact = Fraction(x if not isinstance(x, str) else Decimal(x)) * Fraction(unit.factor)
     return float(exact)  # int / int true division: correctly rounded
+
+
+def show_raw(raw) -> str:
+    """A TOML value as the user wrote it, shortened for a one-line message."""
+    if isinstance(raw, bool):
+        return "true" if raw else "false"
+    text = repr(raw) if isinstance(raw, str) else str(raw)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def number_to_si(raw, field: Field, prefix: str = "", what: str = "a number") -> float:
+    """One TOML number (int, Decimal or float) in the field's unit to SI; bools, strings
+    and lists raise a one-line `ConfigError` naming the key and its allowed range."""
+    if isinstance(raw, bool) or not isinstance(raw, int | Decimal | float):
+        kind = "true/false" if isinstance(raw, bool) else type(raw).__name__
+        raise ConfigError(
+            f"{prefix}{field.path} = {show_raw(raw)}: wrong type ({kind}), expected {what}; "
+            f"allowed {field.allowed()}",
+            field.path,
+        )
+    return to_si(raw, field.unit)
 
 
 def _candidates(num: int, den: int, exp10: int) -> list[int]:

@@ -161,10 +161,7 @@ def check_names(names, engine: je.Engine | None = None) -> list[str]:
                 f"{n!r}: unknown design parameter{hint}; known: {', '.join(usable)}", n
             )
         if n not in usable:
-            try:
-                je.get_param(engine, n)
-            except KeyError as exc:
-                raise ConfigError(str(exc).strip("\"'"), n) from None
+            je.get_param(engine, n)  # raises ParamNameError, a ConfigError naming n
     if len(set(names)) != len(names):
         raise ConfigError(f"design parameter given twice in {','.join(names)}")
     return names

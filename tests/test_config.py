@@ -340,6 +340,7 @@ def test_body_section_keeps_base_values_and_statics():
         ("[crankshaft]\nelastic = false\nmodes = 3", ["elastic = false", "modes"]),
         ("[crankshft]\nmodes = 3", ["unknown section", "crankshaft"]),
         ("[connecting_rod]\nbig_end_inertia_kg_m2 = [1e-4]", ["big_end_inertia", "3 numbers"]),
+        ("[crankshaft]\nweb_width_mm = 'wide'", ["crankshaft.web_width_mm", "wrong type (str)"]),
     ],
 )
 def test_bad_body_input_gives_one_line_config_error(text, needles):

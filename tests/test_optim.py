@@ -241,6 +241,8 @@ def test_beam_dimensions_are_design_variables_only_of_an_elastic_body(engine):
     assert variables.lo[0] < 13e-3 < variables.hi[0]
     with pytest.raises(ConfigError, match="needs an elastic connecting_rod"):
         Variables.make(engine, ["rod_width"])
+    with pytest.raises(KeyError, match="^unknown design parameter 'rod_widht'"):
+        je.get_param(elastic, "rod_widht")  # a failed name lookup is also a KeyError
 
 
 # ---------------------------------------------------------------- optimisation
