@@ -79,9 +79,11 @@ class Orbit(NamedTuple):
     iterations: jax.Array  # cycles integrated to find the orbit (incl. the warm-up)
 
 
-def _cycle(z, engine, mechanism, drive, numerics, adjoint):
-    """One cycle from the periodic part z: (saved states ys, F(z) = Phi(z) - z, solution)."""
-    model, layout = setup(engine, mechanism, drive)
+def _cycle(z, engine, model, layout, numerics, adjoint):
+    """One cycle from the periodic part z: (saved states ys, F(z) = Phi(z) - z, solution).
+
+    `model, layout = setup(engine, ...)`, built by the caller once per orbit search: the
+    elastic bodies' modal reduction (0.3 s for crank + rod) need not be redone per cycle."""
     y0 = layout.with_periodic_part(initial_state(engine, layout), z)
     sol = integrate_cycle(engine, model, layout, numerics, y0, save_grid=True, adjoint=adjoint)
     return sol.ys, layout.periodic_part(sol.ys[-1]) - z, sol
@@ -94,11 +96,11 @@ def _rms(x):
 def _broyden(engine, mechanism, drive, numerics) -> Orbit:
     """Broyden iterations on F(z) = 0 from the transient start (see the module docstring)."""
     engine = jax.lax.stop_gradient(engine)
-    _, layout = setup(engine, mechanism, drive)
+    model, layout = setup(engine, mechanism, drive)
     adjoint = diffrax.RecursiveCheckpointAdjoint()
 
     def run(z):
-        ys, f, sol = _cycle(z, engine, mechanism, drive, numerics, adjoint)
+        ys, f, sol = _cycle(z, engine, model, layout, numerics, adjoint)
         ok = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(f))
         stats = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
         return ys, jnp.where(ok, f, jnp.inf), sol.result, stats
@@ -190,7 +192,8 @@ def _orbit_fwd(engine, mechanism, drive, numerics):
 
     def saved_and_residual(z, p):
         e = _spliced(leaves, treedef, active, p)  # the differentiated leaves from p
-        ys, f, _ = _cycle(z, e, mechanism, drive, tight, diffrax.ForwardMode())
+        model, layout = setup(e, mechanism, drive)
+        ys, f, _ = _cycle(z, e, model, layout, tight, diffrax.ForwardMode())
         return ys, f
 
     p = jnp.concatenate([jnp.ravel(leaves[i]) for i in active] + [jnp.zeros(0)])
