@@ -762,6 +762,14 @@ def _git_commit() -> str:
         return "unknown"
 
 
+def _default_solver() -> str:
+    """The ODE solver `je.simulate` uses when not told (the runs here leave it)."""
+    import inspect
+
+    name = inspect.signature(je.simulate).parameters["solver"].default
+    return {"rodas4": "Rodas4 (Rosenbrock)", "kvaerno5": "Kvaerno5 (ESDIRK)"}.get(name, name)
+
+
 def report(base, offset, elastic, engine, design, links, found, meta) -> str:
     L, Lo, Le = _losses(base), _losses(offset), _losses(elastic)
     volume = float(displacement_volume(engine.geometry))
@@ -776,8 +784,8 @@ def report(base, offset, elastic, engine, design, links, found, meta) -> str:
         "that script from the simulation. Do not edit by hand.",
         "",
         f"- command: `{meta['command']}`",
-        f"- mode: {mode}; solver rtol = atol = {meta['rtol']:g}, {meta['n_save']} output "
-        "points per cycle",
+        f"- mode: {mode}; solver {_default_solver()} (the package default), rtol = atol = "
+        f"{meta['rtol']:g}, {meta['n_save']} output points per cycle",
         f"- wall time: {meta['wall']:.0f} s in all (simulations: in line "
         f"{meta['t_base']:.0f} s, offset {meta['t_offset']:.0f} s, elastic "
         f"{meta['t_elastic']:.0f} s, compiles included)",
