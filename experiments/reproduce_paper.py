@@ -784,7 +784,7 @@ def report(base, offset, elastic, engine, design, links, found, meta) -> str:
         "that script from the simulation. Do not edit by hand.",
         "",
         f"- command: `{meta['command']}`",
-        f"- mode: {mode}; solver {_default_solver()} (the package default), rtol = atol = "
+        f"- mode: {mode}; solver {_default_solver()}, the package default; rtol = atol = "
         f"{meta['rtol']:g}, {meta['n_save']} output points per cycle",
         f"- wall time: {meta['wall']:.0f} s in all (simulations: in line "
         f"{meta['t_base']:.0f} s, offset {meta['t_offset']:.0f} s, elastic "
