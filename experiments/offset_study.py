@@ -127,25 +127,30 @@ def gradient_optimum(engine, options, points, lo, hi, step0, tol, out: Path, res
     speeds, loads = jnp.asarray(points[:, 0]), jnp.asarray(points[:, 1])
     program = slope_program(options)
     n = len(points)
-    xs, values, slopes, oks = [], [], [], []
+    xs, values, slopes, oks, seconds = [], [], [], [], []
     if state is not None:
         xs, values, slopes, oks = ([np.asarray(r) for r in state[k]] for k in "xLgo")
+        seconds = list(state.get("t", [None] * len(xs)))
     bracket = {k: np.full(n, np.nan) for k in ("a", "ga", "b", "gb")}
     for k in range(len(xs)):  # replay the bracket of the saved iterates
         secant_step(xs[: k + 1], slopes[: k + 1], lo, hi, bracket, step0)
     x = xs[-1] if xs else np.zeros(n)
-    done = np.zeros(n, dtype=bool)
+    # a converged point keeps its x from then on, so a saved run's repeated x marks it
+    done = (xs[-1] == xs[-2]) if len(xs) > 1 else np.zeros(n, dtype=bool)
     for it in range(len(xs), 12):
         if xs:
             x_new = secant_step(xs, slopes, lo, hi, bracket, step0)
             at_bound = ((x_new <= lo) & (slopes[-1] > 0)) | ((x_new >= hi) & (slopes[-1] < 0))
-            done = (np.abs(x_new - xs[-1]) < tol) | (at_bound & (x_new == xs[-1]))
+            # sticky: at a converged point the secant has no curvature (x repeated) and
+            # would step off again
+            done = done | (np.abs(x_new - xs[-1]) < tol) | (at_bound & (x_new == xs[-1]))
             if done.all():
                 break
             x = np.where(done, xs[-1], x_new)
         t = time.perf_counter()
         value, slope, ok = (np.asarray(v) for v in program(engine, jnp.asarray(x), speeds, loads))
         xs.append(x), values.append(value), slopes.append(slope), oks.append(ok.astype(float))
+        seconds.append(time.perf_counter() - t)
         write_json(
             path,
             {
@@ -153,10 +158,12 @@ def gradient_optimum(engine, options, points, lo, hi, step0, tol, out: Path, res
                 "L": [v.tolist() for v in values],
                 "g": [v.tolist() for v in slopes],
                 "o": [v.tolist() for v in oks],
+                "t": seconds,  # wall time of each iteration [s], compile included
             },
         )
+        add_wall_time(out, "gradient_optimum_s", seconds[-1])  # kept if the run is stopped
         print(
-            f"iteration {it}: {time.perf_counter() - t:.0f} s  x [mm] "
+            f"iteration {it}: {seconds[-1]:.0f} s  x [mm] "
             + np.array2string(1e3 * x, precision=3)
             + "  dL/dx [J/m] "
             + np.array2string(slope, precision=4),
@@ -213,7 +220,6 @@ def main(argv=None) -> int:
     if not args.resume:
         reset_wall_times(out)
     engine = je.presets.ricardo_e6()
-    t_start = time.perf_counter()
 
     lo, hi = (1e-3 * v for v in cfg["crank_mm"])
     n_x = cfg["crank_points"]
@@ -234,9 +240,8 @@ def main(argv=None) -> int:
         base, ["pin_offset"], pin_designs, cfg["pin_points"], out, "pin", args, options
     )
 
-    t = time.perf_counter()
     opt = gradient_optimum(engine, options, points, lo, hi, step, 0.01 * step, out, args.resume)
-    add_wall_time(out, "gradient_optimum_s", time.perf_counter() - t)
+    t_report = time.perf_counter()
 
     curves = _curves(crank, points, n_x)
     rows = []
@@ -283,12 +288,19 @@ def main(argv=None) -> int:
         operating_points=rows,
         pin_offset_mm=(1e3 * pin["designs"][:, 0]).tolist(),
         pin_sweep={k: np.asarray(pin[k]).tolist() for k in pin if k.startswith(("loss_", "slap"))},
-        wall_s=add_wall_time(out, "total_s", time.perf_counter() - t_start),
+        wall_s=_total(add_wall_time(out, "report_s", time.perf_counter() - t_report)),
         figures=figures,
     )
     write_json(out / "offset_study.json", report)
     print(f"wrote {out / 'offset_study.json'} ({report['wall_s']['total_s']:.0f} s in all)")
     return 0
+
+
+def _total(times: dict) -> dict:
+    """The parts' wall times [s] (each summed over the runs that resumed it) and their sum;
+    each part is recorded as it lands, so a stopped run's finished work is counted."""
+    parts = {k: v for k, v in times.items() if k != "total_s"}
+    return {**parts, "total_s": sum(parts.values())}
 
 
 def draw(curves, points, opt, pin, rows, out: Path) -> list[str]:
