@@ -17,6 +17,11 @@ points (a couple of minutes on two cores; what CI runs). Each speed's row is wri
 DIR/sensitivity_map.npz as it lands; `--resume` continues an interrupted run. Writes
 DIR/sensitivity_map.json, DIR/sensitivity_map.png (one heat map per parameter) and
 DIR/sensitivity_ranking.png (the parameters ranked by their largest |S| over the map).
+
+`--check` (after a run) compares the saved gradient at the middle point of the map with
+central differences of the same model (each parameter stepped by 1 % of its preset value;
+the offsets by `FD_STEP_SI`) and writes DIR/fd_check.json: two simulations a parameter
+(~25 s each for the coupled model).
 """
 
 from __future__ import annotations
@@ -104,6 +109,11 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="ring-only model, 2 x 2 points (CI)")
     ap.add_argument("--out", default="experiments/results/sensitivity_map")
     ap.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    ap.add_argument(
+        "--check",
+        action="store_true",
+        help="central differences at the map's middle point against the saved gradient",
+    )
     args = ap.parse_args(argv)
     cfg = _settings(args.quick)
     out = Path(args.out)
@@ -111,6 +121,8 @@ def main(argv=None) -> int:
     engine = je.presets.ricardo_e6()
     speeds = np.array(cfg["speeds_rpm"]) * RPM
     loads = np.array(cfg["loads_nm"])
+    if args.check:
+        return fd_check(engine, cfg["options"], speeds, loads, out)
     t0 = time.perf_counter()
     data = compute(engine, cfg["options"], speeds, loads, out / "sensitivity_map.npz", args.resume)
     if not np.all(data["ok"] > 0.5):
@@ -134,6 +146,66 @@ def main(argv=None) -> int:
     ranked = np.argsort(-np.max(np.abs(S), axis=(0, 1)))
     for j in ranked:
         print(f"{labels[j]:>28}: S from {S[..., j].min():+.4f} to {S[..., j].max():+.4f}")
+    return 0
+
+
+FD_STEP = 1e-2
+"""Central-difference step of `--check`, relative to each parameter's preset value: at 1e-3
+the periodic orbit's integration noise (rtol 1e-6, ~4e-5 J in a difference) is a few per
+cent of the change for the weakest parameters (ring tension, S ~ 0.01); 1e-2 leaves a
+truncation error ~1e-4."""
+
+FD_STEP_SI = {"crank_offset": 0.3e-3, "pin_offset": 2e-6, "skirt_length": 20e-6}
+"""Absolute steps [m] where 1 % does not suit. The offsets (preset 0): the crank offset's
+loss is smooth on the millimetre scale (0.1 and 0.3 mm steps agree to 4e-4); the pin
+offset's is not: at 1800 rpm / 40 N m the loss goes 12.70 -> 12.73, 12.80, 16.1, 26.9 J at
++2, 5, 20, 50 um (the skirt edges start to touch), so only a micrometre step sees the
+derivative at zero. The skirt length: a 1 % step (0.2 mm) is 3 % off the 0.1 % one."""
+
+
+def fd_check(engine, options, speeds, loads, out: Path) -> int:
+    """Central differences of the total friction at the map's middle point for every
+    column, against the gradient saved by the full run; writes out/fd_check.json."""
+    saved = np.load(out / "sensitivity_map.npz")
+    i, k = len(speeds) // 2, len(loads) // 2
+    if not saved["done"][i]:
+        raise SystemExit(f"{out / 'sensitivity_map.npz'}: row {i} not computed; run the map first")
+    pipe = Pipeline(engine, options, points=np.array([[speeds[i], loads[k]]]))
+    steps = [
+        FD_STEP_SI.get(je.DESIGN_PARAMS[j], FD_STEP * p)
+        for j, p in zip(COLUMNS, normalisers(engine), strict=True)
+    ]
+    rows = []
+    for col, (j, h) in enumerate(zip(COLUMNS, steps, strict=True)):
+        t = time.perf_counter()
+        unit = np.eye(len(pipe.p0))[j]
+        up = pipe.values(pipe.p0 + h * unit)[0]["loss_total"][0]
+        down = pipe.values(pipe.p0 - h * unit)[0]["loss_total"][0]
+        fd, ad = (up - down) / (2 * h), float(saved["gradient"][i, k, col])
+        rows.append(
+            dict(
+                name=je.DESIGN_PARAMS[j],
+                step_si=float(h),
+                fd=float(fd),
+                ad=ad,
+                relative_difference=float(abs(ad - fd) / abs(fd)),
+                seconds=time.perf_counter() - t,
+            )
+        )
+        print(
+            f"{rows[-1]['name']:>20}: AD {ad:+.6e}  FD {fd:+.6e}  "
+            f"rel. diff. {rows[-1]['relative_difference']:.1e}",
+            flush=True,
+        )
+    report = dict(
+        command="python experiments/sensitivity_map.py --check",
+        speed_rpm=float(speeds[i] / RPM),
+        load_nm=float(loads[k]),
+        relative_step=FD_STEP,
+        absolute_steps_m=FD_STEP_SI,
+        rows=rows,
+    )
+    (out / "fd_check.json").write_text(json.dumps(report, indent=2))
     return 0
 
 
