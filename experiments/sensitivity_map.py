@@ -188,7 +188,7 @@ def fd_check(engine, options, speeds, loads, out: Path) -> int:
                 step_si=float(h),
                 fd=float(fd),
                 ad=ad,
-                relative_difference=float(abs(ad - fd) / abs(fd)),
+                relative_difference=float(abs(ad - fd) / abs(fd)) if fd else abs(ad),
                 seconds=time.perf_counter() - t,
             )
         )
