@@ -166,7 +166,8 @@ derivative at zero. The skirt length: a 1 % step (0.2 mm) is 3 % off the 0.1 % o
 def fd_check(engine, options, speeds, loads, out: Path) -> int:
     """Central differences of the total friction at the map's middle point for every
     column, against the gradient saved by the full run; writes out/fd_check.json."""
-    saved = np.load(out / "sensitivity_map.npz")
+    with np.load(out / "sensitivity_map.npz") as npz:
+        saved = {key: npz[key] for key in ("done", "gradient")}
     i, k = len(speeds) // 2, len(loads) // 2
     if not saved["done"][i]:
         raise SystemExit(f"{out / 'sensitivity_map.npz'}: row {i} not computed; run the map first")
@@ -177,14 +178,13 @@ def fd_check(engine, options, speeds, loads, out: Path) -> int:
     ]
     rows = []
     for col, (j, h) in enumerate(zip(COLUMNS, steps, strict=True)):
-        t = time.perf_counter()
-        unit = np.eye(len(pipe.p0))[j]
-        up = pipe.values(pipe.p0 + h * unit)[0]["loss_total"][0]
-        down = pipe.values(pipe.p0 - h * unit)[0]["loss_total"][0]
+        t, name = time.perf_counter(), je.DESIGN_PARAMS[j]
+        up = pipe.values(pipe.full([name], pipe.p0[j] + h))[0]["loss_total"][0]
+        down = pipe.values(pipe.full([name], pipe.p0[j] - h))[0]["loss_total"][0]
         fd, ad = (up - down) / (2 * h), float(saved["gradient"][i, k, col])
         rows.append(
             dict(
-                name=je.DESIGN_PARAMS[j],
+                name=name,
                 step_si=float(h),
                 fd=float(fd),
                 ad=ad,
