@@ -19,9 +19,10 @@ DIR/sensitivity_map.json, DIR/sensitivity_map.png (one heat map per parameter) a
 DIR/sensitivity_ranking.png (the parameters ranked by their largest |S| over the map).
 
 `--check` (after a run) compares the saved gradient at the middle point of the map with
-central differences of the same model (each parameter stepped by 1 % of its preset value;
-the offsets by `FD_STEP_SI`) and writes DIR/fd_check.json: two simulations a parameter
-(~25 s each for the coupled model).
+central differences of the same model at a tight tolerance (`CHECK_RTOL`), each parameter
+stepped by 1 % of its preset value (the offsets and the skirt length by `FD_STEP_SI`) and by
+a third of that, extrapolated to step zero (`richardson`); it writes DIR/fd_check.json
+row by row (`--resume` keeps the rows done): four simulations a parameter.
 """
 
 from __future__ import annotations
@@ -122,7 +123,7 @@ def main(argv=None) -> int:
     speeds = np.array(cfg["speeds_rpm"]) * RPM
     loads = np.array(cfg["loads_nm"])
     if args.check:
-        return fd_check(engine, cfg["options"], speeds, loads, out)
+        return fd_check(engine, cfg["options"], speeds, loads, out, args.resume)
     t0 = time.perf_counter()
     data = compute(engine, cfg["options"], speeds, loads, out / "sensitivity_map.npz", args.resume)
     if not np.all(data["ok"] > 0.5):
@@ -150,62 +151,91 @@ def main(argv=None) -> int:
 
 
 FD_STEP = 1e-2
-"""Central-difference step of `--check`, relative to each parameter's preset value: at 1e-3
-the periodic orbit's integration noise (rtol 1e-6, ~4e-5 J in a difference) is a few per
-cent of the change for the weakest parameters (ring tension, S ~ 0.01); 1e-2 leaves a
-truncation error ~1e-4."""
+"""Larger central-difference step of `--check`, relative to each parameter's preset value;
+the smaller is a third of it, and the two are extrapolated (`richardson`)."""
 
 FD_STEP_SI = {"crank_offset": 0.3e-3, "pin_offset": 2e-6, "skirt_length": 20e-6}
-"""Absolute steps [m] where 1 % does not suit. The offsets (preset 0): the crank offset's
-loss is smooth on the millimetre scale (0.1 and 0.3 mm steps agree to 4e-4); the pin
-offset's is not: at 1800 rpm / 40 N m the loss goes 12.70 -> 12.73, 12.80, 16.1, 26.9 J at
-+2, 5, 20, 50 um (the skirt edges start to touch), so only a micrometre step sees the
+"""Absolute larger steps [m] where 1 % does not suit. The offsets (preset 0): the crank
+offset's loss is smooth on the millimetre scale (0.1 and 0.3 mm steps agree to 4e-4); the
+pin offset's is not: at 1800 rpm / 40 N m the loss goes 12.70 -> 12.73, 12.80, 16.1, 26.9 J
+at +2, 5, 20, 50 um (the skirt edges start to touch), so only a micrometre step sees the
 derivative at zero. The skirt length: a 1 % step (0.2 mm) is 3 % off the 0.1 % one."""
 
+CHECK_RTOL = 1e-8
+"""rtol = atol of `--check`'s simulations (the periodic orbit to 100x that, the package's
+ratio). At the map's 1e-6 the orbit's integration noise is ~4e-5 J in a difference: at
+1800 rpm / 40 N m it put a 1 % conrod-length difference 3 % off the gradient (0.5496 J/m
+against 0.5659), while at rtol 1e-9 (orbit to 1e-7) the 1 % and 0.3 % steps give 0.56425
+and 0.56578, extrapolated 0.565929: the gradient's 0.565926 to 5e-6."""
 
-def fd_check(engine, options, speeds, loads, out: Path) -> int:
+
+def richardson(fd_h, fd_h3):
+    """Central differences at steps h and h/3 extrapolated to step 0: their error is
+    c h^2 + O(h^4), so (9 fd(h/3) - fd(h)) / 8 is exact to O(h^4)."""
+    return (9.0 * fd_h3 - fd_h) / 8.0
+
+
+def _central(pipe, j, h) -> float:
+    name = je.DESIGN_PARAMS[j]
+    up = pipe.values(pipe.full([name], pipe.p0[j] + h))[0]["loss_total"][0]
+    down = pipe.values(pipe.full([name], pipe.p0[j] - h))[0]["loss_total"][0]
+    return float((up - down) / (2.0 * h))
+
+
+def fd_check(engine, options, speeds, loads, out: Path, resume: bool = False) -> int:
     """Central differences of the total friction at the map's middle point for every
-    column, against the gradient saved by the full run; writes out/fd_check.json."""
+    column, at two steps and extrapolated (`richardson`), against the gradient saved by
+    the full run. Written to out/fd_check.json row by row; `resume` keeps the rows there."""
     with np.load(out / "sensitivity_map.npz") as npz:
         saved = {key: npz[key] for key in ("done", "gradient")}
     i, k = len(speeds) // 2, len(loads) // 2
     if not saved["done"][i]:
         raise SystemExit(f"{out / 'sensitivity_map.npz'}: row {i} not computed; run the map first")
-    pipe = Pipeline(engine, options, points=np.array([[speeds[i], loads[k]]]))
-    steps = [
-        FD_STEP_SI.get(je.DESIGN_PARAMS[j], FD_STEP * p)
-        for j, p in zip(COLUMNS, normalisers(engine), strict=True)
-    ]
-    rows = []
-    for col, (j, h) in enumerate(zip(COLUMNS, steps, strict=True)):
-        t, name = time.perf_counter(), je.DESIGN_PARAMS[j]
-        up = pipe.values(pipe.full([name], pipe.p0[j] + h))[0]["loss_total"][0]
-        down = pipe.values(pipe.full([name], pipe.p0[j] - h))[0]["loss_total"][0]
-        fd, ad = (up - down) / (2 * h), float(saved["gradient"][i, k, col])
-        rows.append(
-            dict(
-                name=name,
-                step_si=float(h),
-                fd=float(fd),
-                ad=ad,
-                relative_difference=float(abs(ad - fd) / abs(fd)) if fd else abs(ad),
-                seconds=time.perf_counter() - t,
-            )
-        )
-        print(
-            f"{rows[-1]['name']:>20}: AD {ad:+.6e}  FD {fd:+.6e}  "
-            f"rel. diff. {rows[-1]['relative_difference']:.1e}",
-            flush=True,
-        )
     report = dict(
         command="python experiments/sensitivity_map.py --check",
         speed_rpm=float(speeds[i] / RPM),
         load_nm=float(loads[k]),
+        rtol=CHECK_RTOL,
         relative_step=FD_STEP,
         absolute_steps_m=FD_STEP_SI,
-        rows=rows,
+        rows=[],
     )
-    (out / "fd_check.json").write_text(json.dumps(report, indent=2))
+    path = out / "fd_check.json"
+    if resume and path.is_file():
+        done = json.loads(path.read_text())
+        same = all(
+            done.get(key) == report[key] for key in ("rtol", "relative_step", "absolute_steps_m")
+        )
+        report["rows"] = done["rows"] if same else []
+    tight = dict(options, rtol=CHECK_RTOL, atol=CHECK_RTOL)
+    pipe = Pipeline(engine, tight, points=np.array([[speeds[i], loads[k]]]))
+    steps = [
+        FD_STEP_SI.get(je.DESIGN_PARAMS[j], FD_STEP * p)
+        for j, p in zip(COLUMNS, normalisers(engine), strict=True)
+    ]
+    for col, (j, h) in enumerate(zip(COLUMNS, steps, strict=True)):
+        if col < len(report["rows"]):
+            continue
+        t = time.perf_counter()
+        fd_h, fd_h3 = _central(pipe, j, h), _central(pipe, j, h / 3.0)
+        fd, ad = richardson(fd_h, fd_h3), float(saved["gradient"][i, k, col])
+        row = dict(
+            name=je.DESIGN_PARAMS[j],
+            step_si=float(h),
+            fd_step=fd_h,
+            fd_third_step=fd_h3,
+            fd=fd,
+            ad=ad,
+            relative_difference=float(abs(ad - fd) / abs(fd)) if fd else abs(ad),
+            seconds=time.perf_counter() - t,
+        )
+        report["rows"].append(row)
+        path.write_text(json.dumps(report, indent=2))
+        print(
+            f"{row['name']:>20}: AD {ad:+.6e}  FD {fd_h:+.6e} (h), {fd_h3:+.6e} (h/3), "
+            f"extrapolated {fd:+.6e}  rel. diff. {row['relative_difference']:.1e}",
+            flush=True,
+        )
     return 0
 
 

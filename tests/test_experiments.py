@@ -58,15 +58,15 @@ def test_sensitivity_map_quick(tmp_path):
     assert np.all(S[..., columns.index("skirt_clearance")] == 0)
     for name in report["figures"]:
         assert (tmp_path / name).stat().st_size > 10_000
-    # --check: the saved AD gradient against central differences at the middle point (the
-    # pin offset's 2 um step is below this model's noise: its loss moves ~1e-6 J there;
-    # the crank offset's 0.3 mm step measured 2.7e-3, the rest <= 6.9e-4)
+    # --check: the saved AD gradient against extrapolated central differences at the middle
+    # point (measured <= 5.8e-4). The pin offset's micrometre steps, sized for the coupled
+    # model's skirt, are too small for this one: its loss moves 7e-7 J across +-2 um, and
+    # the 0.67 um difference came out 3.5 % off the 2 um one (noise)
     assert module.main(["--quick", "--out", str(tmp_path), "--check"]) == 0
     rows = json.loads((tmp_path / "fd_check.json").read_text())["rows"]
     assert len(rows) == len(module.COLUMNS)
-    tolerance = {"crank_offset": 1e-2, "pin_offset": np.inf}
     for row in rows:
-        assert row["relative_difference"] < tolerance.get(row["name"], 3e-3), row
+        assert row["name"] == "pin_offset" or row["relative_difference"] < 2e-3, row
 
 
 @pytest.mark.slow
