@@ -14,7 +14,8 @@ energy terms; with --periodic the periodic orbit (first call and a second, warm 
 its shooting iterations; with --gradient `jax.grad` of the periodic total friction with
 respect to crank_offset, skirt_clearance, bearing_clearance and ring_tension (first call
 and warm call, and the ratio of the warm gradient to the warm periodic solve). Timings
-depend on the machine; the script records what it ran on.
+depend on the machine; the script records what it ran on. The first calls compile from
+scratch unless `--cache` turns on the persistent compilation cache the CLI uses.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import equinox as eqx
 import jax
 
 import jaxengine as je
+from jaxengine._cache import enable_compilation_cache
 
 _COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 MODELS = {
@@ -147,6 +149,12 @@ def main() -> None:
     parser.add_argument("--gradient", action="store_true", help="also time jax.grad of it")
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     parser.add_argument(
+        "--cache",
+        action="store_true",
+        help="use jaxengine's persistent compilation cache (as the CLI does): run twice to "
+        "time a first call that finds its programs compiled on disk",
+    )
+    parser.add_argument(
         "--crank-modes",
         type=int,
         nargs="*",
@@ -154,12 +162,14 @@ def main() -> None:
         help="elastic crank models: run once per number of crank modes (default: preset's 6)",
     )
     args = parser.parse_args()
+    cache = enable_compilation_cache() if args.cache else None
     machine = {
         "cpu": platform.processor() or platform.machine(),
         "cores": os.cpu_count(),
         "jax": jax.__version__,
         "device": str(jax.devices()[0]),
         "load_average_1_5_15min_at_start": os.getloadavg(),
+        "compilation_cache": str(cache) if cache else None,
     }
     print(json.dumps(machine))
     rows = []
@@ -168,6 +178,7 @@ def main() -> None:
         for n in counts:
             rows.append(run(model, args.cycles, args.rtol, args.periodic, args.gradient, n))
             print(json.dumps(rows[-1]), flush=True)
+    machine["load_average_1_5_15min_at_end"] = os.getloadavg()
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"machine": machine, "rows": rows}, f, indent=2)
