@@ -1,7 +1,9 @@
 """JAX's persistent compilation cache for command-line runs.
 
-A first `simulate` compiles for tens of seconds; the on-disk cache lets a second
-`jaxengine simulate` in a new process skip most of that.
+A first `simulate` compiles for tens of seconds. The on-disk cache is meant to let a
+second `jaxengine simulate` in a new process skip that, but JAX does not store programs
+with host callbacks, and diffrax's argument checks (`eqx.error_if` on `saveat.ts`) put
+such callbacks into every cycle program: only the small programs are cached for now.
 """
 
 from __future__ import annotations
