@@ -69,6 +69,20 @@ def test_sensitivity_map_quick(tmp_path):
         assert row["name"] == "pin_offset" or row["relative_difference"] < 2e-3, row
 
 
+def test_richardson_extrapolation_removes_the_step_squared_error():
+    """sensitivity_map --check's extrapolation against a closed-form derivative."""
+    richardson = _script("sensitivity_map").richardson
+    x, h = 0.7, 0.1
+
+    def central(step):
+        return (np.sin(x + step) - np.sin(x - step)) / (2.0 * step)
+
+    raw = abs(central(h / 3.0) - np.cos(x))  # cos(x) (h/3)^2 / 6 ~ 1e-4
+    extrapolated = abs(richardson(central(h), central(h / 3.0)) - np.cos(x))
+    assert raw > 1e-4
+    assert extrapolated < 1e-7
+
+
 @pytest.mark.slow
 def test_optimise_e6_quick_beats_the_preset_and_the_same_size_doe(tmp_path):
     assert _script("optimise_e6").main(["--quick", "--out", str(tmp_path)]) == 0
