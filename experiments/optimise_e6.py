@@ -50,15 +50,11 @@ def check_gradient(pipe, keys, variables, rel_step=1e-2) -> dict:
     the periodic solve's noise (~1e-5 J on the total): at 1e-3 of the box (0.02 mm of
     crank offset) FD of the crank offset was off by 1e-2 (-26.63 vs -26.93 J/m); at 1e-2
     it agreed to 5e-4."""
-    engine = pipe.engine
     _, jac, _ = pipe.jacobian(pipe.p0, keys=keys)
     out = {}
     for name, lo, hi in zip(variables.names, variables.lo, variables.hi, strict=True):
         h = rel_step * (hi - lo)
-        x0 = float(je.get_param(engine, name))
-        plus, _ = pipe.values(pipe.full([name], [x0 + h]))
-        minus, _ = pipe.values(pipe.full([name], [x0 - h]))
-        fd = (float(plus["loss_total"]) - float(minus["loss_total"])) / (2 * h)
+        fd = float(pipe.central_difference(name, h))
         ad = float(jac["loss_total"][pipe.params.index(name)])
         out[name] = dict(ad=ad, fd=fd, step_si=h, rel_diff=abs(ad - fd) / max(abs(fd), 1e-300))
         print(f"gradient check {name}: jax {ad:.6g}, central differences {fd:.6g}", flush=True)

@@ -175,13 +175,6 @@ def richardson(fd_h, fd_h3):
     return (9.0 * fd_h3 - fd_h) / 8.0
 
 
-def _central(pipe, j, h) -> float:
-    name = je.DESIGN_PARAMS[j]
-    up = pipe.values(pipe.full([name], pipe.p0[j] + h))[0]["loss_total"][0]
-    down = pipe.values(pipe.full([name], pipe.p0[j] - h))[0]["loss_total"][0]
-    return float((up - down) / (2.0 * h))
-
-
 def fd_check(engine, options, speeds, loads, out: Path, resume: bool = False) -> int:
     """Central differences of the total friction at the map's middle point for every
     column, at two steps and extrapolated (`richardson`), against the gradient saved by
@@ -217,10 +210,12 @@ def fd_check(engine, options, speeds, loads, out: Path, resume: bool = False) ->
         if col < len(report["rows"]):
             continue
         t = time.perf_counter()
-        fd_h, fd_h3 = _central(pipe, j, h), _central(pipe, j, h / 3.0)
+        name = je.DESIGN_PARAMS[j]
+        fd_h = float(pipe.central_difference(name, h)[0])
+        fd_h3 = float(pipe.central_difference(name, h / 3.0)[0])
         fd, ad = richardson(fd_h, fd_h3), float(saved["gradient"][i, k, col])
         row = dict(
-            name=je.DESIGN_PARAMS[j],
+            name=name,
             step_si=float(h),
             fd_step=fd_h,
             fd_third_step=fd_h3,

@@ -73,6 +73,15 @@ class Pipeline:
         q, ok = _values(p, self.engine, self._static, self.points)
         return as_numpy(q), np.asarray(ok)
 
+    def central_difference(self, name, step, key="loss_total"):
+        """(q(p0 + step) - q(p0 - step)) / (2 step) of quantity `key` with parameter `name`
+        stepped by `step` (SI) from the base design: two simulations; one value per
+        operating point, as numpy."""
+        x0 = self.p0[self.params.index(name)]
+        up = self.values(self.full([name], x0 + step))[0][key]
+        down = self.values(self.full([name], x0 - step))[0][key]
+        return (up - down) / (2.0 * step)
+
     def jacobian(self, p, keys=None):
         """(quantities, d quantity / d p with a trailing axis over `self.params`, ok).
 
