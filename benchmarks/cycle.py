@@ -8,7 +8,7 @@ Not a timed test: run it by hand, e.g.
 It prints one line per model (foundation; coupled; coupled-elastic-crank, -rod and -both: the
 coupled model with the elastic crankshaft and/or connecting rod of
 `presets.ricardo_e6(elastic_crank=..., elastic_rod=...)`, `--crank-modes` of the crank's
-modes kept): the first call (compile + run) and then the mean wall time
+modes kept; `--solver` picks the ODE solver): the first call (compile + run) and then the mean wall time
 of the cycles that follow, with the accepted and rejected steps of the kept cycle and the
 energy terms; with --periodic the periodic orbit (first call and a second, warm call) and
 its shooting iterations; with --gradient `jax.grad` of the periodic total friction with
@@ -32,6 +32,7 @@ import jax
 
 import jaxengine as je
 from jaxengine._cache import enable_compilation_cache
+from jaxengine.simulate import SOLVERS
 
 _COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 MODELS = {
@@ -109,9 +110,10 @@ def run(
     with_periodic=False,
     with_gradient=False,
     crank_modes: int | None = None,
+    solver: str = "rodas4",
 ) -> dict:
     engine = engine_for(model, crank_modes)
-    options = dict(MODELS[model], rtol=rtol, atol=rtol, throw=False)
+    options = dict(MODELS[model], rtol=rtol, atol=rtol, solver=solver, throw=False)
     t0 = time.perf_counter()
     first = je.simulate(engine, cycles=1, **options)
     jax.block_until_ready(first.losses)
@@ -125,6 +127,7 @@ def run(
         "crank_modes": engine.crankshaft.modes if engine.crankshaft is not None else 0,
         "rod_coordinates": 1 + engine.connecting_rod.modes if engine.connecting_rod else 0,
         "rtol": rtol,
+        "solver": solver,
         "first_call_s (compile + 1 cycle)": round(first_s, 2),
         "wall_s_per_cycle": round(per_cycle, 3),
         "accepted_steps_last_cycle": int(result.stats["accepted_steps"]),
@@ -132,7 +135,6 @@ def run(
         "ok": bool(result.ok),
         "losses_J": {k: round(float(v), 4) for k, v in result.losses.items()},
     }
-    options = dict(MODELS[model], rtol=rtol, atol=rtol, throw=False)
     if with_periodic or with_gradient:
         row.update(periodic(engine, options))
     if with_gradient:
@@ -147,6 +149,7 @@ def main() -> None:
     parser.add_argument("--rtol", type=float, default=1e-6)
     parser.add_argument("--periodic", action="store_true", help="also time the periodic orbit")
     parser.add_argument("--gradient", action="store_true", help="also time jax.grad of it")
+    parser.add_argument("--solver", choices=SOLVERS, default="rodas4")
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     parser.add_argument(
         "--cache",
@@ -176,7 +179,9 @@ def main() -> None:
     for model in MODELS if args.model == "all" else [args.model]:
         counts = args.crank_modes if args.crank_modes and ELASTIC.get(model, (0,))[0] else [None]
         for n in counts:
-            rows.append(run(model, args.cycles, args.rtol, args.periodic, args.gradient, n))
+            rows.append(
+                run(model, args.cycles, args.rtol, args.periodic, args.gradient, n, args.solver)
+            )
             print(json.dumps(rows[-1]), flush=True)
     machine["load_average_1_5_15min_at_end"] = os.getloadavg()
     if args.json:

@@ -70,7 +70,10 @@ MECHANISM = Mechanism(secondary_motion=True, journal_motion=True, conjunctions=T
 DRIVE = "dynamometer"
 # every design parameter but the operating point (speed and load torque)
 GRADIENT_PARAMS = tuple(p for p in je.DESIGN_PARAMS if p not in ("speed", "load_torque"))
-JAXENGINE_SOLVERS = ("rodas4", "kvaerno5")
+JAXENGINE_SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
+GRADIENT_SOLVERS = ("rodas4", "ros34pw2")  # reverse mode through each
+GRADIENT_REFERENCE = ("ros34pw2", 1e-8)  # solver and rtol of the tight reference gradient
+REPEATS = 3  # timed solves per row (the fastest is kept)
 NOT_FRICTION = ("gas", "load", "film_normal")
 ACCURACY = 1e-3  # relative error on the total friction that counts as "equal accuracy"
 START_RTOL = 1e-7  # the transient cycle that makes the common start state
@@ -81,8 +84,8 @@ FD_ZERO_STEP = 10e-6  # m, for a parameter at zero (the crank offset)
 
 LADDERS = {
     "full": {
-        "jaxengine": (1e-3, 1e-4, 1e-5, 1e-6, 1e-7),  # same loose end as SciPy's
-        "scipy": (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8),
+        "jaxengine": (1e-2, 3e-3, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7),  # same loose end as SciPy's
+        "scipy": (1e-2, 3e-3, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8),
     },
     # 1e-7 shares its compiled program with the transient cycle to the start state
     "quick": {"jaxengine": (1e-7,), "scipy": (1e-5, 1e-6)},
@@ -159,6 +162,24 @@ def _timed(f, *args):
     return out, time.perf_counter() - t0
 
 
+def failed_row(solver: str, rtol: float, message: str) -> dict:
+    """The ladder row of a solve that raised."""
+    return {
+        "solver": solver,
+        "rtol": rtol,
+        "atol": rtol,
+        "friction_J": float("nan"),
+        "wall_s": float("nan"),
+        "first_call_s": None,
+        "accepted_steps": 0,
+        "rejected_steps": None,
+        "nfev": None,
+        "njev": None,
+        "ok": False,
+        "message": message,
+    }
+
+
 def run_jaxengine(
     engine, y0, rtol, span, max_steps=LADDER_MAX_STEPS, warm=True, solver="rodas4"
 ) -> dict:
@@ -171,23 +192,14 @@ def run_jaxengine(
             (ln for ln in str(exc).splitlines() if "non-finite" in ln or "Error:" in ln),
             type(exc).__name__,
         )
-        return {
-            "solver": f"jaxengine {solver}",
-            "rtol": rtol,
-            "atol": rtol,
-            "friction_J": float("nan"),
-            "wall_s": float("nan"),
-            "first_call_s": None,
-            "accepted_steps": 0,
-            "rejected_steps": 0,
-            "nfev": None,
-            "njev": None,
-            "ok": False,
-            "message": message,
-        }
+        return failed_row(f"jaxengine {solver}", rtol, message)
     wall = first
     if warm:
-        out, wall = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps, solver)
+        walls = []
+        for _ in range(REPEATS):
+            out, w = _timed(jaxengine_solve, engine, y0, rtol, span, max_steps, solver)
+            walls.append(w)
+        wall = min(walls)
     loss, _, n_acc, n_rej, ok = out
     return {
         "solver": f"jaxengine {solver}",
@@ -254,10 +266,20 @@ def _friction_numpy(layout, y) -> float:
     return float(total_friction(layout, jnp.asarray(y)))
 
 
-def scipy_solve(fun, jac, layout, phi0, span, y0, method, rtol):
-    t0 = time.perf_counter()
-    sol = solve_ivp(fun, (phi0, phi0 + span), y0, method=method, rtol=rtol, atol=rtol, jac=jac)
-    wall = time.perf_counter() - t0
+def scipy_solve(fun, jac, layout, phi0, span, y0, method, rtol, repeats=1):
+    """One solve_ivp run (the fastest of `repeats`); a solver that raises (e.g. BDF's LU
+    of a non-finite matrix at loose tolerance) gives a failed row."""
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        try:
+            sol = solve_ivp(
+                fun, (phi0, phi0 + span), y0, method=method, rtol=rtol, atol=rtol, jac=jac
+            )
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            return failed_row(f"scipy {method}", rtol, f"{type(exc).__name__}: {exc}")
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
     y1 = sol.y[:, -1]
     ok = bool(sol.success and np.all(np.isfinite(y1)))
     return {
@@ -327,19 +349,35 @@ def _perturbations(values):
     return steps
 
 
-def gradient(engine, y0, je_rtol, span, method, scipy_rtol) -> dict:
-    values = {p: jnp.asarray(je.get_param(engine, p), dtype=jnp.float64) for p in GRADIENT_PARAMS}
+def _gradient_values(engine):
+    return {p: jnp.asarray(je.get_param(engine, p), dtype=jnp.float64) for p in GRADIENT_PARAMS}
+
+
+def ad_gradient(engine, y0, rtol, span, solver, warm=True) -> dict:
+    """jax.grad of the total friction through `solver` (reverse mode) at rtol: the first
+    call (compile + run) and, with warm, the fastest of REPEATS further calls."""
+    values = _gradient_values(engine)
 
     def friction_of(x):
         eng = je.with_params(engine, **x)
-        return jaxengine_solve(eng, y0, je_rtol, span, LADDER_MAX_STEPS)[0]
+        return jaxengine_solve(eng, y0, rtol, span, LADDER_MAX_STEPS, solver)[0]
 
     grad = jax.jit(jax.grad(friction_of))
-    _, ad_first = _timed(grad, values)
-    g_ad, ad_warm = _timed(grad, values)
-    g_ad = {k: float(v) for k, v in g_ad.items()}
+    g, first = _timed(grad, values)
+    walls = [_timed(grad, values)[1] for _ in range(REPEATS if warm else 0)]
+    return {
+        "solver": solver,
+        "rtol": rtol,
+        "first_call_s (compile + run)": first,
+        "warm_s": min(walls) if walls else None,
+        "gradient": {k: float(v) for k, v in g.items()},
+    }
 
-    # central differences with SciPy: one compiled field/Jacobian for all perturbed engines
+
+def fd_gradient(engine, y0, span, method, scipy_rtol) -> dict:
+    """Central differences with SciPy: two solves a parameter, one compiled field and
+    Jacobian for all perturbed engines."""
+    values = _gradient_values(engine)
     y0_np = np.asarray(y0)
     (fun, jac), _ = scipy_functions_of(engine)
     phi0 = float(S.cycle_start(engine))
@@ -360,28 +398,21 @@ def gradient(engine, y0, je_rtol, span, method, scipy_rtol) -> dict:
             fd_solves.append(row["wall_s"])
             sides.append(row["friction_J"])
         g_fd[name] = (sides[0] - sides[1]) / (2.0 * steps[name])
-    fd_wall = time.perf_counter() - t0
-    agreement = {k: abs(g_fd[k] - g_ad[k]) / max(abs(g_ad[k]), 1e-300) for k in GRADIENT_PARAMS}
     return {
-        "parameters": {k: float(v) for k, v in values.items()},
+        "method": method,
+        "rtol": scipy_rtol,
         "fd_steps": steps,
-        "jaxengine_reverse": {
-            "rtol": je_rtol,
-            "first_call_s (compile + run)": ad_first,
-            "warm_s": ad_warm,
-            "gradient": g_ad,
-        },
-        "scipy_central_differences": {
-            "method": method,
-            "rtol": scipy_rtol,
-            "solves": len(fd_solves),
-            "wall_s": fd_wall,
-            "solve_wall_s": fd_solves,
-            "any_failed": fd_failed,
-            "gradient": g_fd,
-        },
-        "relative_difference_fd_vs_ad": agreement,
-        "fd_over_ad_time": fd_wall / ad_warm,
+        "solves": len(fd_solves),
+        "wall_s": time.perf_counter() - t0,
+        "solve_wall_s": fd_solves,
+        "any_failed": fd_failed,
+        "gradient": g_fd,
+    }
+
+
+def relative_errors(gradient: dict, reference: dict) -> dict:
+    return {
+        k: abs(gradient[k] - reference[k]) / max(abs(reference[k]), 1e-300) for k in GRADIENT_PARAMS
     }
 
 
@@ -422,6 +453,56 @@ def start_state(engine, layout, span):
     if not bool(ok):
         raise RuntimeError("the transient cycle to the start state failed")
     return S.reset_energies(layout, y1)
+
+
+def gradients(engine, y0, span, chosen, summary, passing) -> dict:
+    """The design gradient by jaxengine's reverse mode (each solver of GRADIENT_SOLVERS at
+    its equal-accuracy tolerance) and by SciPy central differences (the fastest SciPy
+    solver at its equal-accuracy tolerance), each against a tight reference gradient."""
+    ref_solver, ref_rtol = GRADIENT_REFERENCE
+    reference = ad_gradient(engine, y0, ref_rtol, span, ref_solver, warm=False)
+    out = {"parameters": {k: float(v) for k, v in _gradient_values(engine).items()}}
+    out["reference"] = reference
+    for solver in GRADIENT_SOLVERS:
+        row = chosen[f"jaxengine {solver}"]
+        if row is None:
+            continue
+        ad = ad_gradient(engine, y0, row["rtol"], span, solver)
+        ad["forward_s"] = row["wall_s"]
+        ad["gradient_over_forward"] = ad["warm_s"] / row["wall_s"]
+        ad["relative_error"] = relative_errors(ad["gradient"], reference["gradient"])
+        out[f"jaxengine {solver}"] = ad
+    fastest = summary["fastest_scipy"]
+    fd = fd_gradient(engine, y0, span, fastest, passing[fastest]["rtol"])
+    fd["relative_error"] = relative_errors(fd["gradient"], reference["gradient"])
+    out["scipy_central_differences"] = fd
+
+    names = [k for k in out if k.startswith("jaxengine")]
+    print(
+        f"\ngradient of the total friction [J per SI unit]; reference {ref_solver} at {ref_rtol:g}"
+    )
+    print(
+        f"{'parameter':<18} {'reference':>13}"
+        + "".join(f" {n[10:]:>13} {'err':>8}" for n in names)
+        + f" {'SciPy FD':>13} {'err':>8}"
+    )
+    for k in GRADIENT_PARAMS:
+        line = f"{k:<18} {reference['gradient'][k]:>13.6e}"
+        for n in names:
+            line += f" {out[n]['gradient'][k]:>13.6e} {out[n]['relative_error'][k]:>8.1e}"
+        line += f" {fd['gradient'][k]:>13.6e} {fd['relative_error'][k]:>8.1e}"
+        print(line)
+    for n in names:
+        ad = out[n]
+        ad["fd_over_ad_time"] = fd["wall_s"] / ad["warm_s"]
+        print(
+            f"{n} reverse mode at rtol {ad['rtol']:g}: {ad['warm_s']:.2f} s warm "
+            f"({ad['first_call_s (compile + run)']:.1f} s first call), "
+            f"{ad['gradient_over_forward']:.2f}x its forward cycle; SciPy {fastest} central "
+            f"differences ({2 * len(GRADIENT_PARAMS)} solves at {fd['rtol']:g}) "
+            f"{fd['wall_s']:.2f} s: {ad['fd_over_ad_time']:.1f}x the AD time"
+        )
+    return out
 
 
 def main() -> None:
@@ -485,7 +566,9 @@ def main() -> None:
     scipy_compile_s = time.perf_counter() - t0
     for method in methods:
         m_rows, chosen[method] = climb(
-            lambda r, m=method: scipy_solve(fun, jac, layout, phi0, length, y0_np, m, r),
+            lambda r, m=method: scipy_solve(
+                fun, jac, layout, phi0, length, y0_np, m, r, repeats=REPEATS
+            ),
             ladders["scipy"],
             ref,
             method,
@@ -508,6 +591,11 @@ def main() -> None:
             "scipy_over_jaxengine_time": {
                 m: r["wall_s"] / je_row["wall_s"] for m, r in passing.items()
             },
+            "fastest_scipy_over_each_jaxengine_solver_time": {
+                name: passing[fastest]["wall_s"] / r["wall_s"]
+                for name, r in chosen.items()
+                if name.startswith("jaxengine") and r is not None
+            },
             "kvaerno5_over_rodas4_time": (
                 chosen["jaxengine kvaerno5"]["wall_s"] / je_row["wall_s"]
                 if chosen["jaxengine kvaerno5"] is not None
@@ -520,27 +608,12 @@ def main() -> None:
         )
         for m, ratio in summary["scipy_over_jaxengine_time"].items():
             print(f"  {m} / jaxengine: {ratio:.2f}")
+        for name, ratio in summary["fastest_scipy_over_each_jaxengine_solver_time"].items():
+            print(f"  {fastest} / {name}: {ratio:.2f}")
 
     grad = None
     if not (args.quick or args.no_gradient) and je_row is not None and summary:
-        fastest = summary["fastest_scipy"]
-        grad = gradient(engine, y0, je_row["rtol"], span, fastest, passing[fastest]["rtol"])
-        print("\ngradient of the total friction [J per SI unit]:")
-        print(f"{'parameter':<18} {'jaxengine AD':>14} {'SciPy FD':>14} {'rel.diff':>9}")
-        for k in GRADIENT_PARAMS:
-            print(
-                f"{k:<18} {grad['jaxengine_reverse']['gradient'][k]:>14.6e}"
-                f" {grad['scipy_central_differences']['gradient'][k]:>14.6e}"
-                f" {grad['relative_difference_fd_vs_ad'][k]:>9.2e}"
-            )
-        print(
-            f"jaxengine reverse mode: {grad['jaxengine_reverse']['warm_s']:.2f} s warm "
-            f"({grad['jaxengine_reverse']['first_call_s (compile + run)']:.1f} s first call); "
-            f"SciPy {fastest} central differences ({2 * len(GRADIENT_PARAMS)} solves): "
-            f"{grad['scipy_central_differences']['wall_s']:.2f} s; ratio FD/AD "
-            f"{grad['fd_over_ad_time']:.2f}; gradient / one forward cycle "
-            f"{grad['jaxengine_reverse']['warm_s'] / je_row['wall_s']:.2f}"
-        )
+        grad = gradients(engine, y0, span, chosen, summary, passing)
 
     info["load_average_at_end"] = os.getloadavg()
     out = {

@@ -102,9 +102,10 @@ def _add_simulate(sub) -> None:
     )
     p.add_argument(
         "--solver",
-        choices=("rodas4", "kvaerno5"),
+        choices=("rodas4", "ros34pw2", "kvaerno5"),
         default="rodas4",
-        help="ODE solver: rodas4 (default, Rosenbrock) or kvaerno5 (ESDIRK + Newton)",
+        help="ODE solver: rodas4 (default, Rosenbrock), ros34pw2 (Rosenbrock-W: cheaper "
+        "gradients) or kvaerno5 (ESDIRK + Newton)",
     )
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out/)")
 

@@ -94,6 +94,55 @@ _COUPLING = _lower_triangular(C, (6, 6))
 _DENSE = _lower_triangular(H, (2, 6))
 
 
+def linearise(field, t0, y0, active=None):
+    """f(t0, y0), J = df/dy and f_t = df/dt of field(t, y), by forward mode (one vmapped
+    jvp per column) over the columns `active` (static indices; None: all). The other
+    columns of J are zero."""
+    n = y0.size
+    columns = tuple(range(n)) if active is None else active
+    index = jnp.asarray(columns)
+    basis_y = jnp.zeros((len(columns) + 1, n), y0.dtype)
+    basis_y = basis_y.at[jnp.arange(len(columns)), index].set(1.0)
+    basis_t = jnp.zeros((len(columns) + 1,), y0.dtype).at[-1].set(1.0)
+
+    def directional(dt, dy):
+        return jax.jvp(field, (t0, y0), (dt, dy))
+
+    f0, tangents = jax.vmap(directional, out_axes=(None, 0))(basis_t, basis_y)
+    jac = jnp.zeros((n, n), y0.dtype).at[:, index].set(tangents[:-1].T)
+    return f0, jac, tangents[-1]
+
+
+def rosenbrock_stages(field, t0, y0, h, f0, jac, f_t, gamma, argument, coupling, nodes, d_ft):
+    """The stages of one Rosenbrock(-W) step in Hairer & Wanner's transformed variables
+    (Solving ODEs II, Sec. IV.7, eq. 7.25), for i = 1..s:
+
+        (I - h gamma J) k_i = h gamma (f(t0 + nodes_i h, y0 + argument_i @ k) + d_i h f_t)
+                              + gamma coupling_i @ k,
+
+    with J the Jacobian used (exact for a Rosenbrock method, any for a W-method), f0 =
+    f(t0, y0) for the first stage and the tables as NumPy arrays (s stages = len(nodes)).
+    Returns k, (s, n). The equations are multiplied through by h gamma so that nothing
+    divides by h: a zero-length step (what a finished member of a vmapped batch takes)
+    gives k = 0, y1 = y0 and finite derivatives, not inf/NaN that would leak into the
+    batch's cotangents."""
+    hg = h * gamma
+    lu = jsl.lu_factor(jnp.eye(y0.size, dtype=y0.dtype) - hg * jac)
+    argument, coupling = jnp.asarray(argument), jnp.asarray(coupling)
+    nodes, d = jnp.asarray(nodes), jnp.asarray(d_ft)
+
+    def stage(i, ks):
+        """Stage i >= 1 (0-based) from the earlier stages' k (later rows still zero)."""
+        f_i = field(t0 + nodes[i] * h, y0 + argument[i] @ ks)
+        rhs = hg * (f_i + (d[i] * h) * f_t) + gamma * (coupling[i] @ ks)
+        return ks.at[i].set(jsl.lu_solve(lu, rhs))
+
+    k0 = jsl.lu_solve(lu, hg * (f0 + (d[0] * h) * f_t))
+    ks = jnp.zeros((len(nodes), y0.size), y0.dtype).at[0].set(k0)
+    # one traced vector field for all later stages (compile time), not one each
+    return jax.lax.fori_loop(1, len(nodes), stage, ks)
+
+
 class RodasInterpolation(diffrax.AbstractLocalInterpolation):
     """Rodas4's stiffly accurate order-3 dense output over one step [t0, t1]."""
 
@@ -145,50 +194,16 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
 
-    def _linearise(self, field, t0, y0):
-        """f(t0, y0), J = df/dy and f_t = df/dt, by forward mode over the active columns."""
-        n = y0.size
-        columns = tuple(range(n)) if self.active is None else self.active
-        index = jnp.asarray(columns)
-        basis_y = jnp.zeros((len(columns) + 1, n), y0.dtype)
-        basis_y = basis_y.at[jnp.arange(len(columns)), index].set(1.0)
-        basis_t = jnp.zeros((len(columns) + 1,), y0.dtype).at[-1].set(1.0)
-
-        def directional(dt, dy):
-            return jax.jvp(field, (t0, y0), (dt, dy))
-
-        f0, tangents = jax.vmap(directional, out_axes=(None, 0))(basis_t, basis_y)
-        jac = jnp.zeros((n, n), y0.dtype).at[:, index].set(tangents[:-1].T)
-        return f0, jac, tangents[-1]
-
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del solver_state, made_jump
 
         def field(t, y):
             return terms.vf(t, y, args)
 
-        h = t1 - t0
-        f0, jac, f_t = self._linearise(field, t0, y0)
-        # (I - h gamma J) k_i = h gamma (f_i + d_i h f_t) + gamma sum_j c_ij k_j: the stage
-        # equations times h gamma, so nothing divides by h. A zero-length step (what a
-        # finished member of a vmapped batch takes) then gives k = 0, y1 = y0, finite
-        # derivatives, instead of inf/NaN that would leak into the batch's cotangents.
-        hg = h * GAMMA
-        lu = jsl.lu_factor(jnp.eye(y0.size, dtype=y0.dtype) - hg * jac)
-
-        argument, coupling = jnp.asarray(_STAGE_ARGUMENT), jnp.asarray(_COUPLING)
-        nodes, d = jnp.asarray(C_NODES), jnp.asarray(D_FT)
-
-        def stage(i, ks):
-            """Stage i >= 1 (0-based) from the earlier stages' k (later rows still zero)."""
-            f_i = field(t0 + nodes[i] * h, y0 + argument[i] @ ks)
-            rhs = hg * (f_i + (d[i] * h) * f_t) + GAMMA * (coupling[i] @ ks)
-            return ks.at[i].set(jsl.lu_solve(lu, rhs))
-
-        k0 = jsl.lu_solve(lu, hg * (f0 + (D_FT[0] * h) * f_t))
-        ks = jnp.zeros((6, y0.size), y0.dtype).at[0].set(k0)
-        # one traced vector field for stages 2-6 (compile time), not five
-        ks = jax.lax.fori_loop(1, 6, stage, ks)
+        f0, jac, f_t = linearise(field, t0, y0, self.active)
+        ks = rosenbrock_stages(
+            field, t0, y0, t1 - t0, f0, jac, f_t, GAMMA, _STAGE_ARGUMENT, _COUPLING, C_NODES, D_FT
+        )
         y1 = y0 + _STAGE_ARGUMENT[5] @ ks + ks[5]
         q = _DENSE @ ks
         dense_info = dict(y0=y0, y1=y1, q=q)

@@ -25,6 +25,7 @@ from .kinematics import tdc_angle
 from .params import Engine
 from .results import Result, assemble, make_result
 from .rodas import Rodas4
+from .rosw import Ros34PW2
 
 CYCLE = 4.0 * math.pi
 
@@ -40,7 +41,10 @@ class Numerics(eqx.Module):
         max_newton: most cycles the shooting problem may integrate (warm-up included).
         warmup_cycles: plain transient cycles from rest before Broyden starts learning.
         solver: "rodas4" (default: Rosenbrock, one Jacobian and LU per step,
-            `jaxengine.rodas`) or "kvaerno5" (diffrax's ESDIRK with Newton iterations).
+            `jaxengine.rodas`), "ros34pw2" (Rosenbrock-W, `jaxengine.rosw`: order 3,
+            the Jacobian kept `jacobian_age` steps and held constant in derivatives) or
+            "kvaerno5" (diffrax's ESDIRK with Newton iterations).
+        jacobian_age: ros34pw2 only: accepted steps a Jacobian serves (1: every step).
         tangent_tol_ratio: the periodic gradient's tangent pass through the kept cycle
             runs at rtol and atol times this (floored at 1e-12), with max_steps times
             `TANGENT_STEP_FACTOR` (`periodic`: why a tighter pass).
@@ -54,6 +58,7 @@ class Numerics(eqx.Module):
     max_newton: int = eqx.field(static=True, default=30)
     warmup_cycles: int = eqx.field(static=True, default=1)
     solver: str = eqx.field(static=True, default="rodas4")
+    jacobian_age: int = eqx.field(static=True, default=1)
     tangent_tol_ratio: float = eqx.field(static=True, default=1e-2)
 
 
@@ -212,14 +217,17 @@ def vector_field(phi, y, args):
     )
 
 
-SOLVERS = ("rodas4", "kvaerno5")
+SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
 
 
-def _solver(name: str, layout: Layout):
-    """The ODE solver by name. Rodas4's Jacobian skips the energy accumulators' columns:
-    no rate depends on an accumulator."""
+def _solver(name: str, layout: Layout, jacobian_age: int = 1):
+    """The ODE solver by name. The Rosenbrock solvers' Jacobians skip the energy
+    accumulators' columns: no rate depends on an accumulator."""
+    active = tuple(range(1 + layout.n_periodic))
     if name == "rodas4":
-        return Rodas4(active=tuple(range(1 + layout.n_periodic)))
+        return Rodas4(active=active)
+    if name == "ros34pw2":
+        return Ros34PW2(active=active, jacobian_age=jacobian_age, frozen_jacobian=True)
     if name == "kvaerno5":
         root_finder = diffrax.with_stepsize_controller_tols(optx.Newton)()
         return diffrax.Kvaerno5(root_finder=root_finder)
@@ -238,7 +246,7 @@ def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
         saveat = diffrax.SaveAt(t1=True)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field),
-        _solver(numerics.solver, layout),
+        _solver(numerics.solver, layout, numerics.jacobian_age),
         t0=phi0,
         t1=phi1,
         dt0=1e-3,
@@ -334,6 +342,7 @@ def simulate(
     max_newton: int = 30,
     warmup_cycles: int = 1,
     solver: str = "rodas4",
+    jacobian_age: int = 1,
     progress=None,
     throw: bool = True,
 ) -> Result:
@@ -366,7 +375,12 @@ def simulate(
             (default 100 * rtol: the one-cycle map carries integration noise ~10-30 rtol
             in the ring-film component, so a tighter default only spends cycles on noise).
         max_newton, warmup_cycles: shooting controls.
-        solver: "rodas4" (Rosenbrock, the default) or "kvaerno5" (ESDIRK + Newton).
+        solver: "rodas4" (Rosenbrock, the default), "ros34pw2" (Rosenbrock-W: order 3,
+            its derivatives with the Jacobian held constant, so gradients need no second
+            derivatives of the vector field; docs/performance.md) or "kvaerno5"
+            (ESDIRK + Newton).
+        jacobian_age: ros34pw2 only: accepted steps one Jacobian serves (1: a fresh
+            one every step; more saves Jacobians in unbatched runs, costs steps).
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
@@ -399,9 +413,12 @@ def simulate(
         max_newton=max_newton,
         warmup_cycles=warmup_cycles,
         solver=solver,
+        jacobian_age=jacobian_age,
     )
     if solver not in SOLVERS:
         raise ValueError(f"solver={solver!r}: allowed {SOLVERS}")
+    if not (isinstance(jacobian_age, int) and jacobian_age >= 1):
+        raise ValueError(f"jacobian_age={jacobian_age!r}: allowed integers >= 1")
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")
     if cycles is None:

@@ -91,8 +91,10 @@ def test_active_columns_give_the_full_jacobian_result():
     np.testing.assert_allclose(np.asarray(active), np.asarray(full), rtol=0, atol=1e-15)
 
 
-@pytest.mark.parametrize("mode", ["reverse", "forward"])
-def test_derivative_through_adaptive_solve_matches_finite_differences(mode):
+def assert_derivative_matches_finite_differences(solver, mode, rtol=1e-6):
+    """d y0(3) / d lam of y0' = lam y0^2 - y1, y1' = y0 - y1 / 2 through an adaptive
+    solve at tolerance 1e-10, in reverse or forward mode, against a central difference."""
+
     def endpoint(lam):
         def field(t, y, a):
             return jnp.stack([lam * y[0] ** 2 - y[1], y[0] - 0.5 * y[1]])
@@ -102,7 +104,7 @@ def test_derivative_through_adaptive_solve_matches_finite_differences(mode):
         )
         sol = diffrax.diffeqsolve(
             diffrax.ODETerm(field),
-            Rodas4(),
+            solver,
             t0=0.0,
             t1=3.0,
             dt0=1e-2,
@@ -117,7 +119,12 @@ def test_derivative_through_adaptive_solve_matches_finite_differences(mode):
     derivative = jax.grad(endpoint)(lam) if mode == "reverse" else jax.jacfwd(endpoint)(lam)
     h = 1e-5
     fd = (endpoint(lam + h) - endpoint(lam - h)) / (2 * h)
-    assert abs(float(derivative) / float(fd) - 1) < 1e-6
+    assert abs(float(derivative) / float(fd) - 1) < rtol
+
+
+@pytest.mark.parametrize("mode", ["reverse", "forward"])
+def test_derivative_through_adaptive_solve_matches_finite_differences(mode):
+    assert_derivative_matches_finite_differences(Rodas4(), mode)
 
 
 def test_vmapped_gradient_with_members_of_different_step_counts_is_finite():

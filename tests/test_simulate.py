@@ -107,39 +107,54 @@ def _mean_speed(engine, foundation):
     return f
 
 
+_GRADIENT_POINT = jnp.array([6e-3, 8.5])  # 6 mm: at 0 the offset derivative vanishes
+_GRADIENT_STEPS = np.array([5e-3, 0.1])
+
+
+@pytest.fixture(scope="module")
+def mean_speed_differences(engine, foundation):
+    """Fourth-order central differences of the periodic mean speed w.r.t. crank offset and
+    compression ratio, f' = (8 (f(h) - f(-h)) - (f(2h) - f(-2h))) / 12h, error ~ 1.5 delta / h
+    + h^4 f^(5) / 30 with delta the solver noise of f (its step sequence changes with the
+    parameter). At rtol 1e-10 delta ~ 5e-8 rad/s: the gas-work quadrature error ~1e-5 J
+    passed through the governor (1 / (4 pi k) = 0.01 rad/s/J). The mean speed is
+    insensitive to the crank offset (0.46 rad/s/m), so that noise alone is 3e-5 of the
+    derivative at h = 5 mm (measured 2.7e-5). So they are solved by Kvaerno5 at rtol = atol
+    = 1e-12 (delta ~100x smaller, the method is 5th order): noise ~3e-7, truncation (length
+    scale l + r = 0.3 m) ~1e-8. Compression ratio: f' = 0.19 rad/s, h = 0.1, noise ~1e-8
+    and truncation ~1e-7 relative."""
+    reference = _mean_speed(
+        engine, {**foundation, "solver": "kvaerno5", "rtol": 1e-12, "atol": 1e-12}
+    )
+    out = []
+    for i, h in enumerate(_GRADIENT_STEPS):
+        d = np.zeros(2)
+        d[i] = h
+        v = {k: float(reference(_GRADIENT_POINT + k * d)) for k in (-2, -1, 1, 2)}
+        out.append((8 * (v[1] - v[-1]) - (v[2] - v[-2])) / (12 * h))
+    return np.array(out)
+
+
+# Kvaerno5, with which the tolerance below was set. Rodas4 (the default): the offset
+# derivative, whose relative sensitivity is only 1.5e-5, agreed to 1.3e-4 (5e-5 with
+# newton_tol 1e-11), on a one-cycle transient to 9e-7: not tested here. ROS34PW2 takes its
+# derivative with the Jacobian held constant (a W-method of the variational equation).
 @pytest.mark.slow
-def test_gradient_matches_finite_differences(engine, foundation):
+@pytest.mark.parametrize("solver", ["kvaerno5", "ros34pw2"])
+def test_gradient_matches_finite_differences(engine, foundation, mean_speed_differences, solver):
     """d(cycle-mean speed)/d(crank_offset, compression_ratio) of the periodic orbit.
 
     The heat release is not recalibrated by `with_params`, so both parameters change the
     gas work and, through the governor, the mean speed (the closed form above).
     """
-    x0 = jnp.array([6e-3, 8.5])  # 6 mm: at 0 the offset derivative vanishes by symmetry
-    # Kvaerno5, with which the numbers below were measured. With Rodas4 (the default) the
-    # offset derivative, whose relative sensitivity is only 1.5e-5, agreed to 1.3e-4
-    # (5e-5 with newton_tol 1e-11), on a one-cycle transient to 9e-7: open, issue 7.
-    foundation = {**foundation, "solver": "kvaerno5"}
-    grad = np.asarray(jax.grad(_mean_speed(engine, foundation))(x0))  # at rtol 1e-10
-    # The reference: fourth-order central differences,
-    # f' = (8 (f(h) - f(-h)) - (f(2h) - f(-2h))) / 12h, error ~ 1.5 delta / h + h^4 f^(5) / 30
-    # with delta the solver noise of f (its step sequence changes with the parameter).
-    # At rtol 1e-10 delta ~ 5e-8 rad/s: the gas-work quadrature error ~1e-5 J passed
-    # through the governor (1 / (4 pi k) = 0.01 rad/s/J). The mean speed is insensitive
-    # to the crank offset (0.46 rad/s/m), so that noise alone is 3e-5 of the derivative at
-    # h = 5 mm (measured 2.7e-5). The reference is therefore solved at rtol = atol = 1e-12
-    # (delta ~100x smaller, the method is 5th order): noise ~3e-7, truncation (length
-    # scale l + r = 0.3 m) ~1e-8. Compression ratio: f' = 0.19 rad/s, h = 0.1, noise
-    # ~1e-8 and truncation ~1e-7 relative.
-    reference = _mean_speed(engine, {**foundation, "rtol": 1e-12, "atol": 1e-12})
-    steps = np.array([5e-3, 0.1])
-    for i, h in enumerate(steps):
-        d = np.zeros(2)
-        d[i] = h
-        v = {k: float(reference(x0 + k * d)) for k in (-2, -1, 1, 2)}
-        fd = (8 * (v[1] - v[-1]) - (v[2] - v[-2])) / (12 * h)
-        # 1e-5: the specification; measured 4.5e-7 (offset) and 3.6e-8 (compression
-        # ratio), the AD gradient's own rtol-1e-10 discretisation error included.
-        np.testing.assert_allclose(grad[i], fd, rtol=1e-5, err_msg=f"parameter {i}")
+    settings = {**foundation, "solver": solver}
+    grad = np.asarray(jax.grad(_mean_speed(engine, settings))(_GRADIENT_POINT))  # rtol 1e-10
+    # 1e-5: the specification; measured (Kvaerno5) 4.5e-7 (offset) and 3.6e-8 (compression
+    # ratio), the AD gradient's own rtol-1e-10 discretisation error included.
+    for i in range(2):
+        np.testing.assert_allclose(
+            grad[i], mean_speed_differences[i], rtol=1e-5, err_msg=f"parameter {i}"
+        )
 
 
 @pytest.mark.slow
@@ -201,6 +216,21 @@ def test_solvers_agree(engine, foundation, periodic):
     np.testing.assert_allclose(
         kvaerno.channels["speed"], periodic.channels["speed"], rtol=1e-7, atol=0
     )
+
+
+def test_rosenbrock_w_agrees(engine, foundation, periodic):
+    """ROS34PW2 (Rosenbrock-W, order 3, its Jacobian kept two steps) and Rodas4 integrate
+    the same periodic orbit."""
+    w = je.simulate(engine, solver="ros34pw2", jacobian_age=2, **foundation)
+    assert bool(w.ok), w.failure
+    for key in ("gas_work", "load_work"):
+        assert abs(float(w.losses[key]) / float(periodic.losses[key]) - 1) < 1e-7, key
+    np.testing.assert_allclose(w.channels["speed"], periodic.channels["speed"], rtol=1e-7)
+
+
+def test_bad_jacobian_age_is_rejected(engine, foundation):
+    with pytest.raises(ValueError, match="jacobian_age=0: allowed integers >= 1"):
+        je.simulate(engine, solver="ros34pw2", jacobian_age=0, **foundation)
 
 
 def test_unknown_solver_is_rejected(engine, foundation):
