@@ -36,6 +36,13 @@ accurate. Measured on the offset study's vmapped slope program (crank offset 0, 
 J/m with the tangents at rtol 1e-6 and -21.71 J/m at 1e-8 (central differences of the
 sweep, 2.5 mm apart: -21.80); the other two points unchanged (-21.49, -34.11).
 
+With solver="ros34pw2" the tangent pass runs at the primal tolerance
+(`TANGENT_TOL_RATIO`): a Rosenbrock-W method's derivative holds its Jacobian constant, so
+the tangents carry no second derivative of the vector field, and the curvature term
+above is absent. Measured on the same slope program with the tangents at the primal rtol
+1e-6: -21.70, -21.48, -34.12 J/m at the three points (sweep central differences -21.80,
+-21.59, -34.30; the 2.5 mm span's curvature), 199 s with compile on 2 cores.
+
 Why forward mode for the p-terms, not a reverse pass (`diffrax.RecursiveCheckpointAdjoint`)
 as before: a reverse pass has no tolerance of its own to tighten, and its result depends
 on how many checkpoints it keeps, which the exact adjoint of the discrete solve would not
@@ -140,9 +147,16 @@ def _broyden(engine, mechanism, drive, numerics) -> Orbit:
 TANGENT_STEP_FACTOR = 4  # steps of Rodas4 grow as tol^(-1/4): 100x tighter, ~3.2x steps
 
 
+# The tangent pass's tolerance over the primal one, per solver (module docstring).
+TANGENT_TOL_RATIO = {"rodas4": 1e-2, "kvaerno5": 1e-2, "ros34pw2": 1.0}
+
+
 def tangent_numerics(numerics: Numerics) -> Numerics:
-    """The solver settings of the tangent pass: tolerances times `tangent_tol_ratio`."""
+    """The solver settings of the tangent pass: tolerances times `tangent_tol_ratio`
+    (None: the solver's `TANGENT_TOL_RATIO`)."""
     ratio = numerics.tangent_tol_ratio
+    if ratio is None:
+        ratio = TANGENT_TOL_RATIO[numerics.solver]
     return dataclasses.replace(
         numerics,
         rtol=max(numerics.rtol * ratio, 1e-12),

@@ -47,7 +47,8 @@ class Numerics(eqx.Module):
         jacobian_age: ros34pw2 only: accepted steps a Jacobian serves (1: every step).
         tangent_tol_ratio: the periodic gradient's tangent pass through the kept cycle
             runs at rtol and atol times this (floored at 1e-12), with max_steps times
-            `TANGENT_STEP_FACTOR` (`periodic`: why a tighter pass).
+            `TANGENT_STEP_FACTOR`; None: the solver's `periodic.TANGENT_TOL_RATIO`, 1e-2
+            for Rodas4 and Kvaerno5, 1 for ROS34PW2 (`periodic`: why).
     """
 
     rtol: float = eqx.field(static=True, default=1e-6)
@@ -59,7 +60,7 @@ class Numerics(eqx.Module):
     warmup_cycles: int = eqx.field(static=True, default=1)
     solver: str = eqx.field(static=True, default="rodas4")
     jacobian_age: int = eqx.field(static=True, default=1)
-    tangent_tol_ratio: float = eqx.field(static=True, default=1e-2)
+    tangent_tol_ratio: float | None = eqx.field(static=True, default=None)
 
 
 class Layout(eqx.Module):

@@ -142,13 +142,15 @@ def test_reproduce_paper_quick_covers_every_figure_with_a_verdict(tmp_path):
 
 
 @pytest.mark.slow
-def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep():
+@pytest.mark.parametrize("solver", ["rodas4", "ros34pw2"])
+def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep(solver):
     """jax.grad of the coupled model's periodic total friction w.r.t. crank offset at 0 mm,
     vmapped over (1200 rpm, 20 N m), (1200, 40), (2400, 20) (the offset study's slope
     program), against central differences of the committed crank-offset sweep (+-1.25 mm).
     Before session 8 the 1200 / 20 member came out 5.7e5 J/m (tangents at the primal
     tolerance) or 1.3e14 J/m (reverse pass); docs/validation.md, "Wrong gradients at 1200 rpm".
-    About 6 minutes on 2 cores."""
+    Rodas4's tangents run at 100x its tolerance, ROS34PW2's (Jacobian held constant in the
+    derivative) at its own. About 6 and 3.5 minutes on 2 cores."""
     import jax.numpy as jnp
 
     import jaxengine as je
@@ -158,7 +160,7 @@ def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep():
     designs, loss = sweep["designs"], sweep["q_loss_total"]
     rpm = 2 * np.pi / 60
     points = [(1200.0, 20.0), (1200.0, 40.0), (2400.0, 20.0)]
-    slopes = _script("offset_study").slope_program(dict(MODELS["coupled"]))
+    slopes = _script("offset_study").slope_program({**MODELS["coupled"], "solver": solver})
     speeds = jnp.array([s for s, _ in points]) * rpm
     loads = jnp.array([lo for _, lo in points])
     value, slope, ok = (

@@ -1,0 +1,83 @@
+"""Benchmark: what one solver step of the coupled E6 costs, piece by piece.
+
+Not a timed test: run it by hand,
+
+    .venv/bin/python benchmarks/step_profile.py
+
+Each piece is evaluated N times inside one compiled `fori_loop` (no dispatch overhead per
+call) at the start state of `scipy_baseline.py`, and the fastest of five runs is printed
+per evaluation: the vector field, one jvp, the Rosenbrock Jacobian (`rodas.linearise`:
+one vmapped jvp per active column and one for d/dt), the same by reverse mode, and one
+step of each Rosenbrock solver (Rodas4: Jacobian + 6 stages; ROS34PW2: Jacobian + 4
+stages, and without the Jacobian, i.e. a step that reuses one).
+"""
+
+from __future__ import annotations
+
+import time
+
+import diffrax
+import jax
+import jax.numpy as jnp
+from scipy_baseline import DRIVE, MECHANISM, S, start_state
+
+import jaxengine as je
+from jaxengine.rodas import linearise
+from jaxengine.rosw import Ros34PW2
+
+N = 200
+
+
+def per_call_ms(g, y0, phi0) -> float:
+    @jax.jit
+    def run(y):
+        def body(i, acc):
+            out = g(phi0 + 1e-3 * i, y + 1e-12 * i)
+            leaves = jax.tree_util.tree_leaves(out)
+            return acc + sum(jnp.sum(leaf) for leaf in leaves)
+
+        return jax.lax.fori_loop(0, N, body, jnp.zeros(()))
+
+    jax.block_until_ready(run(y0))
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(y0))
+        best = min(best, time.perf_counter() - t0)
+    return best / N * 1e3
+
+
+def main() -> None:
+    engine = je.presets.ricardo_e6()
+    model, layout = S.setup(engine, MECHANISM, DRIVE)
+    y0 = start_state(engine, layout, None)
+    args = (engine, model, layout)
+    phi0 = float(S.cycle_start(engine)) + 1.0
+    active = tuple(range(1 + layout.n_periodic))
+    term = diffrax.ODETerm(S.vector_field)
+
+    def field(t, y):
+        return S.vector_field(t, y, args)
+
+    def step(solver, state=None):
+        return lambda t, y: solver.step(term, t, t + 1e-3, y, args, state, False)[0]
+
+    reuse = Ros34PW2(active=active, jacobian_age=2)
+    reuse_state = reuse.init(term, phi0, phi0 + 1e-3, y0, args)
+    reuse_state = (*reuse_state[:2], jnp.asarray(0, jnp.int32))  # age 0: keep this Jacobian
+    pieces = {
+        "vector field": field,
+        "one jvp": lambda t, y: jax.jvp(field, (t, y), (1.0, jnp.ones_like(y))),
+        f"Jacobian, {len(active) + 1} vmapped jvps": lambda t, y: linearise(field, t, y, active),
+        "Jacobian by reverse mode (jacrev)": lambda t, y: jax.jacrev(field, argnums=1)(t, y),
+        "Rodas4 step": step(S._solver("rodas4", layout)),
+        "ROS34PW2 step, fresh Jacobian": step(S._solver("ros34pw2", layout)),
+        "ROS34PW2 step, kept Jacobian": step(reuse, reuse_state),
+    }
+    print(f"state size {y0.size}, {len(active)} active columns; ms per evaluation:")
+    for name, g in pieces.items():
+        print(f"  {name:<40} {per_call_ms(g, y0, phi0):8.3f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
