@@ -109,10 +109,15 @@ def total_friction(layout, y):
 def _integrate(engine, model, layout, y0, rtol, span, max_steps, adjoint, solver="rodas4"):
     """Final state, accepted and rejected steps and result code of jaxengine's solve.
 
-    span None: `simulate.integrate_cycle` (the whole cycle). Otherwise the same solver
-    and controller (copied from integrate_cycle) over the first `span` radians."""
+    solver: a name of `simulate.SOLVERS`, for ros34pw2 optionally with ":N", its
+    jacobian_age. span None: `simulate.integrate_cycle` (the whole cycle). Otherwise the
+    same solver and controller (copied from integrate_cycle) over the first `span` radians."""
+    name, _, age = solver.partition(":")
+    age = int(age or 1)
     if span is None:
-        numerics = S.Numerics(rtol=rtol, atol=rtol, max_steps=max_steps, solver=solver)
+        numerics = S.Numerics(
+            rtol=rtol, atol=rtol, max_steps=max_steps, solver=name, jacobian_age=age
+        )
         sol = S.integrate_cycle(
             engine, model, layout, numerics, y0, save_grid=False, adjoint=adjoint
         )
@@ -120,7 +125,7 @@ def _integrate(engine, model, layout, y0, rtol, span, max_steps, adjoint, solver
         phi0 = S.cycle_start(engine)
         sol = diffrax.diffeqsolve(
             diffrax.ODETerm(S.vector_field),
-            S._solver(solver, layout),
+            S._solver(name, layout, age),
             t0=phi0,
             t1=phi0 + span,
             dt0=1e-3,
