@@ -70,7 +70,7 @@ MECHANISM = Mechanism(secondary_motion=True, journal_motion=True, conjunctions=T
 DRIVE = "dynamometer"
 # every design parameter but the operating point (speed and load torque)
 GRADIENT_PARAMS = tuple(p for p in je.DESIGN_PARAMS if p not in ("speed", "load_torque"))
-JAXENGINE_SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
+JAXENGINE_SOLVERS = ("rodas4", "ros34pw2", "ros34pw2:2", "kvaerno5")
 GRADIENT_SOLVERS = ("rodas4", "ros34pw2")  # reverse mode through each
 GRADIENT_REFERENCE = ("ros34pw2", 1e-8)  # solver and rtol of the tight reference gradient
 REPEATS = 3  # timed solves per row (the fastest is kept)
