@@ -3,7 +3,7 @@
 A Rosenbrock method (`jaxengine.rodas`) needs the exact Jacobian J = df/dy at the start of
 every step: its order conditions assume it. A Rosenbrock-W method satisfies its order
 conditions for any matrix W in place of J; W only has to be close enough to J for
-stability. So the Jacobian, half the cost of a Rodas4 step on the coupled E6
+stability. So the Jacobian, ~40 % of a Rodas4 step on the coupled E6
 (docs/performance.md), can be kept over several steps, and a derivative taken with W held
 constant is itself a W-method step of the variational equation (consistent to the same
 order), with no second derivatives of the vector field.
@@ -45,7 +45,7 @@ import numpy as np
 from .rodas import linearise, rosenbrock_stages
 
 GAMMA = 0.435866521508459
-# Published tableau (Rang & Angermann 2005, Table "ROS34PW2"), in the k variables.
+# The published tableau (Rang & Angermann 2005; also PETSc's TSROSWRA34PW2), k variables.
 _A = np.array(
     [
         [0.0, 0.0, 0.0, 0.0],
@@ -144,7 +144,7 @@ class Ros34PW2(diffrax.AbstractAdaptiveSolver):
     def init(self, terms, t0, t1, y0, args):
         if self.jacobian_age <= 1:
             return None
-        f0, jac, f_t = self._linearise(terms, t0, y0, args)
+        _, jac, f_t = self._linearise(terms, t0, y0, args)
         # age = jacobian_age: the first step recomputes it (at its own start)
         return jac, f_t, jnp.asarray(self.jacobian_age, dtype=jnp.int32)
 

@@ -231,6 +231,8 @@ def test_rosenbrock_w_agrees(engine, foundation, periodic):
 def test_bad_jacobian_age_is_rejected(engine, foundation):
     with pytest.raises(ValueError, match="jacobian_age=0: allowed integers >= 1"):
         je.simulate(engine, solver="ros34pw2", jacobian_age=0, **foundation)
+    with pytest.raises(ValueError, match="jacobian_age=2: only solver='ros34pw2'"):
+        je.simulate(engine, jacobian_age=2, **foundation)
 
 
 def test_unknown_solver_is_rejected(engine, foundation):
