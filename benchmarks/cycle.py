@@ -8,9 +8,9 @@ Not a timed test: run it by hand, e.g.
 It prints one line per model (foundation; coupled; coupled-elastic-crank, -rod and -both: the
 coupled model with the elastic crankshaft and/or connecting rod of
 `presets.ricardo_e6(elastic_crank=..., elastic_rod=...)`, `--crank-modes` of the crank's
-modes kept; `--solver` picks the ODE solver): the first call (compile + run) and then the mean wall time
-of the cycles that follow, with the accepted and rejected steps of the kept cycle and the
-energy terms; with --periodic the periodic orbit (first call and a second, warm call) and
+modes kept; `--solver` picks the ODE solver): the first call (compile + run) and then the
+mean wall time of the cycles that follow, with the accepted and rejected steps of the kept
+cycle and the energy terms; with --periodic the periodic orbit (first call and a second, warm call) and
 its shooting iterations; with --gradient `jax.grad` of the periodic total friction with
 respect to crank_offset, skirt_clearance, bearing_clearance and ring_tension (first call
 and warm call, and the ratio of the warm gradient to the warm periodic solve). Timings

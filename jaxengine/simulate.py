@@ -405,6 +405,15 @@ def simulate(
         if elastic and engine.connecting_rod is not None
         else 0,
     )
+    if solver not in SOLVERS:
+        raise ValueError(f"solver={solver!r}: allowed {SOLVERS}")
+    if not (isinstance(jacobian_age, int) and jacobian_age >= 1):
+        raise ValueError(f"jacobian_age={jacobian_age!r}: allowed integers >= 1")
+    if jacobian_age != 1 and solver != "ros34pw2":
+        raise ValueError(
+            f"jacobian_age={jacobian_age}: only solver='ros34pw2' keeps a Jacobian; "
+            f"allowed 1 with solver={solver!r}"
+        )
     numerics = Numerics(
         rtol=rtol,
         atol=atol,
@@ -416,15 +425,6 @@ def simulate(
         solver=solver,
         jacobian_age=jacobian_age,
     )
-    if solver not in SOLVERS:
-        raise ValueError(f"solver={solver!r}: allowed {SOLVERS}")
-    if not (isinstance(jacobian_age, int) and jacobian_age >= 1):
-        raise ValueError(f"jacobian_age={jacobian_age!r}: allowed integers >= 1")
-    if jacobian_age != 1 and solver != "ros34pw2":
-        raise ValueError(
-            f"jacobian_age={jacobian_age}: only solver='ros34pw2' keeps a Jacobian; "
-            f"allowed 1 with solver={solver!r}"
-        )
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")
     if cycles is None:

@@ -91,7 +91,7 @@ def test_active_columns_give_the_full_jacobian_result():
     np.testing.assert_allclose(np.asarray(active), np.asarray(full), rtol=0, atol=1e-15)
 
 
-def assert_derivative_matches_finite_differences(solver, mode, rtol=1e-6):
+def assert_derivative_matches_finite_differences(solver, mode):
     """d y0(3) / d lam of y0' = lam y0^2 - y1, y1' = y0 - y1 / 2 through an adaptive
     solve at tolerance 1e-10, in reverse or forward mode, against a central difference."""
 
@@ -119,7 +119,7 @@ def assert_derivative_matches_finite_differences(solver, mode, rtol=1e-6):
     derivative = jax.grad(endpoint)(lam) if mode == "reverse" else jax.jacfwd(endpoint)(lam)
     h = 1e-5
     fd = (endpoint(lam + h) - endpoint(lam - h)) / (2 * h)
-    assert abs(float(derivative) / float(fd) - 1) < rtol
+    assert abs(float(derivative) / float(fd) - 1) < 1e-6
 
 
 @pytest.mark.parametrize("mode", ["reverse", "forward"])
@@ -127,13 +127,15 @@ def test_derivative_through_adaptive_solve_matches_finite_differences(mode):
     assert_derivative_matches_finite_differences(Rodas4(), mode)
 
 
-def test_vmapped_gradient_with_members_of_different_step_counts_is_finite():
+def assert_vmapped_gradient_equals_single_gradients(solver):
     """Under vmap the members that finish first keep taking zero-length steps (masked);
     those must stay finite or their NaN reaches the batch's cotangents (0 * inf)."""
     ts = jnp.linspace(0.0, 2.0, 9)
 
     def loss(lam):
-        ys = _solve(_prothero_robinson, jnp.array([1.0]), 2.0, rtol=1e-8, ts=ts, args=lam).ys
+        ys = _solve(
+            _prothero_robinson, jnp.array([1.0]), 2.0, rtol=1e-8, ts=ts, args=lam, solver=solver
+        ).ys
         return jnp.sum(ys[:, 0] ** 2)
 
     lams = jnp.array([-1.0, -1e3])  # very different stiffness: different step counts
@@ -141,3 +143,7 @@ def test_vmapped_gradient_with_members_of_different_step_counts_is_finite():
     single = jnp.stack([jax.grad(loss)(lam) for lam in lams])
     assert np.all(np.isfinite(np.asarray(batched)))
     np.testing.assert_allclose(batched, single, rtol=1e-10)
+
+
+def test_vmapped_gradient_with_members_of_different_step_counts_is_finite():
+    assert_vmapped_gradient_equals_single_gradients(Rodas4())

@@ -14,6 +14,7 @@ from test_rodas import (
     _riccati_exact,
     _solve,
     assert_derivative_matches_finite_differences,
+    assert_vmapped_gradient_equals_single_gradients,
 )
 
 from jaxengine.rosw import Ros34PW2
@@ -84,22 +85,4 @@ def test_derivative_through_adaptive_solve_matches_finite_differences(mode, froz
 
 
 def test_vmapped_gradient_with_members_of_different_step_counts_is_finite():
-    ts = jnp.linspace(0.0, 2.0, 9)
-
-    def loss(lam):
-        ys = _solve(
-            _prothero_robinson,
-            jnp.array([1.0]),
-            2.0,
-            rtol=1e-8,
-            ts=ts,
-            args=lam,
-            solver=Ros34PW2(jacobian_age=3, frozen_jacobian=True),
-        ).ys
-        return jnp.sum(ys[:, 0] ** 2)
-
-    lams = jnp.array([-1.0, -1e3])
-    batched = jax.vmap(jax.grad(loss))(lams)
-    single = jnp.stack([jax.grad(loss)(lam) for lam in lams])
-    assert np.all(np.isfinite(np.asarray(batched)))
-    np.testing.assert_allclose(batched, single, rtol=1e-10)
+    assert_vmapped_gradient_equals_single_gradients(Ros34PW2(jacobian_age=3))
