@@ -4,6 +4,9 @@ Every simulation here uses one settings dict, so the periodic program is compile
 per session and reused by every fixture and test that runs the foundation model.
 """
 
+import gc
+import os
+
 import jax
 import pytest
 
@@ -48,3 +51,38 @@ def periodic(engine, foundation):
 def transient2(engine, foundation):
     """Two cycles from the initial state (set speed, at rest otherwise), the last kept."""
     return je.simulate(engine, cycles=2, **foundation)
+
+
+def _resident_mib():
+    """(resident, peak resident) memory of this process in MiB, from /proc (Linux)."""
+    fields = {}
+    with open("/proc/self/status") as status:
+        for line in status:
+            key, _, value = line.partition(":")
+            fields[key] = value
+    return tuple(int(fields[k].split()[0]) // 1024 for k in ("VmRSS", "VmHWM"))
+
+
+@pytest.fixture(autouse=True)
+def _release_compiled_programs(request):
+    """After a slow test, drop every compiled program it left in jax's caches.
+
+    A pytest-xdist worker otherwise keeps all the executables of the tests it ran; the
+    slow suite's big programs (periodic gradients, vmapped Jacobians) then pile up to
+    several GiB a worker, and on a 24 GiB machine one more XLA compilation aborted the
+    process (CI of session 11). Set JAXENGINE_TEST_RSS_LOG=path to append each test's
+    resident memory (MiB: before, after, after release, peak) to that file.
+    """
+    log = os.environ.get("JAXENGINE_TEST_RSS_LOG")
+    before = _resident_mib()[0] if log else None
+    yield
+    if request.node.get_closest_marker("slow") is None:
+        return
+    after = _resident_mib()[0] if log else None
+    jax.clear_caches()
+    gc.collect()
+    if log:
+        released, peak = _resident_mib()
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        with open(log, "a") as out:
+            out.write(f"{worker} {request.node.nodeid} {before} {after} {released} {peak}\n")
