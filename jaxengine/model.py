@@ -120,7 +120,7 @@ def _ring(engine: Engine, model, q, qd, h_ring, p_gas, piston_velocity, channels
     u = piston_velocity
     thermal = tribology.thermal_viscosity(
         u,
-        h_ring,
+        tribology.ring_film(h_ring, ring.roughness),  # > 0 whatever state the solver tries
         ring.face_width,
         lub.liner_temperature,
         lub.density,

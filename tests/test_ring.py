@@ -236,3 +236,39 @@ def test_radial_balance_carries_tension_and_gas_load():
     load = ring_hydro_load(eta, u, rate, h, ring.crown_radius, np.pi * bore)
     # the root find converges to 1e-12; the regularising tension term is ~0 when closing
     np.testing.assert_allclose(load, applied, rtol=1e-8)
+
+
+@pytest.mark.parametrize("h", [-2e-6, 0.0, 1e-9])
+def test_ring_laws_are_finite_with_finite_gradients_at_films_the_solver_may_try(h):
+    """A loose solver step may try a ring film at or below zero. The ring's radial balance,
+    conjunction and the thermal law fed by `ring_film` stay finite there, with finite
+    derivatives in both modes: one NaN partial times the zero cotangent of a rejected step
+    made the whole cycle's reverse-mode gradient NaN (rtol 1e-2, session 12)."""
+    import jaxengine as je
+    from jaxengine.tribology import (
+        ring_conjunction,
+        ring_film,
+        ring_radial_balance,
+        thermal_viscosity,
+    )
+
+    engine = je.presets.ricardo_e6()
+    ring, lub, bore = engine.ring, engine.lubricant, engine.geometry.bore
+
+    def laws(x):
+        u, film = x
+        eta = thermal_viscosity(
+            u, ring_film(film, ring.roughness), ring.face_width, lub.liner_temperature,
+            lub.density, lub.specific_heat, lub.conductivity,
+        ).viscosity  # fmt: skip
+        rate, _, _ = ring_radial_balance(eta, u, film, 30e5, ring, engine.surfaces, bore, 1e5)
+        res = ring_conjunction(eta, u, film, rate, ring, engine.surfaces, np.pi * bore)
+        return jnp.stack([eta, rate, res.hydro_load, res.friction, res.power_loss])
+
+    x = jnp.array([3.0, h])
+    assert np.all(np.isfinite(laws(x)))
+    assert np.all(np.isfinite(jax.jacrev(laws)(x)))
+    assert np.all(np.isfinite(jax.jacfwd(laws)(x)))
+    floor = 0.05 * float(ring.roughness)
+    assert float(ring_film(h, ring.roughness)) >= floor
+    np.testing.assert_allclose(ring_film(20 * floor, ring.roughness), 20 * floor, rtol=1e-8)

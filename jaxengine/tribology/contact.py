@@ -252,3 +252,11 @@ def conjunction_friction(
         boundary = jnp.where(full_film, 0.0, boundary_mag * jnp.sign(u))
         return viscous, boundary
     raise ValueError(f"conjunction_friction: mode must be 'smooth' or 'seed', got {mode!r}")
+
+
+def smooth_floor(h, floor):
+    """Smooth lower bound: floor + floor * softplus((h - floor) / floor) [m].
+
+    Equals h to within floor * exp(-(h - floor) / floor) above a few floors, never below floor.
+    """
+    return floor + floor * jnp.logaddexp(0.0, (h - floor) / floor)

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import params
-from .contact import asperity_area, asperity_load, conjunction_friction
+from .contact import asperity_area, asperity_load, conjunction_friction, smooth_floor
 
 # 24-point Gauss-Legendre on [0, 1]: the integrands are entire in s and u <= pi, so the rule is
 # exact to ~1e-16 (checked against scipy quad in tests/test_ring.py).
@@ -59,7 +59,18 @@ _GUESS_CHEB = np.array([
     1.1338321310243979e-03, 3.6833714163398085e-04,
 ])  # fmt: skip
 
-_FILM_FLOOR = 0.05  # film floor in ring_conjunction as a fraction of sigma (as the skirt)
+_FILM_FLOOR = 0.05  # film floor of the ring laws as a fraction of sigma (as the skirt)
+
+
+def ring_film(min_film, roughness):
+    """The ring's minimum film h_m [m] floored smoothly at 0.05 sigma (`smooth_floor`).
+
+    Every ring law takes its film through this: the solver may try any state, a film at or
+    below zero included, and the laws must stay finite there, with finite derivatives
+    (a NaN partial times the zero cotangent of a rejected step is a NaN gradient).
+    Changes a film of a few floors or more by less than floor * exp(-(h - floor) / floor).
+    """
+    return smooth_floor(min_film, _FILM_FLOOR * roughness)
 
 
 def _sinc(y):
@@ -358,8 +369,7 @@ def ring_conjunction(
         RingResult.
     """
     sigma = ring.roughness
-    floor = _FILM_FLOOR * sigma
-    h = floor + floor * jax.nn.softplus((min_film - floor) / floor)
+    h = ring_film(min_film, sigma)
     hydro, u = _hydro_load_and_angle(
         viscosity, sliding_speed, squeeze_velocity, h, ring.crown_radius, circumference
     )
@@ -448,6 +458,8 @@ def ring_radial_balance(
     `ring_squeeze_velocity`. Where the asperities alone carry more than the ring pushes, the
     ring lifts off at ~`max_separation_speed` + excess / `separation_damping` (a few mm/s,
     the order of a ring's real radial speeds; larger values make the film state stiff).
+    The film law sees the floored film (`ring_film`), the asperity load the film itself,
+    as in `ring_conjunction`.
 
     Returns:
         (dh_m/dt [m/s], applied load [N], asperity load [N]).
@@ -466,7 +478,7 @@ def ring_radial_balance(
     rate = ring_squeeze_velocity(
         viscosity,
         sliding_speed,
-        min_film,
+        ring_film(min_film, ring.roughness),
         applied - w_asperity,
         ring.crown_radius,
         circumference,

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import params
-from .contact import greenwood_tripp_F
+from .contact import greenwood_tripp_F, smooth_floor
 
 _FILM_FLOOR = 0.05  # film floor as a fraction of sigma: the asperities carry a closed film
 
@@ -66,14 +66,6 @@ def skirt_film(z, side, lateral, tilt, clearance, barrel_height, z_mid, half_len
     return (
         clearance - side * (lateral + z * tilt) + barrel_height * ((z - z_mid) / half_length) ** 2
     )
-
-
-def smooth_floor(h, floor):
-    """Smooth lower bound: floor + floor * softplus((h - floor) / floor) [m].
-
-    Equals h to within floor * exp(-(h - floor) / floor) above a few floors, never below floor.
-    """
-    return floor + floor * jnp.logaddexp(0.0, (h - floor) / floor)
 
 
 def smooth_positive(p, width):
