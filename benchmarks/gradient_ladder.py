@@ -1,0 +1,226 @@
+"""Benchmark: the design gradient at equal accuracy, jaxengine's reverse mode vs SciPy
+central differences.
+
+Not a timed test: run it by hand, e.g.
+
+    .venv/bin/python benchmarks/gradient_ladder.py                   # ~20 min, 2 cores
+    .venv/bin/python benchmarks/gradient_ladder.py --fd-methods LSODA
+
+The cycle, start state and parameters are those of `scipy_baseline.py` (the coupled E6
+cycle after one transient cycle from rest; the gradient of its total friction loss with
+respect to every design parameter of `je.DESIGN_PARAMS` but speed and load torque). The
+forward benchmark compares solvers at the tolerance that gets the *loss* within 0.1 %;
+a gradient needs its own: here each method climbs a ladder of tolerances, loose to
+tight, and stops at the first whose gradient is within GRADIENT_ACCURACY (1e-3) of a
+tight reference in EVERY component (relative to that component):
+
+* jaxengine: `jax.grad` (reverse mode, RecursiveCheckpointAdjoint) through each solver
+  of AD_SOLVERS. The tolerance is a traced argument of the compiled program (diffrax's
+  PIDController takes arrays), so one compilation serves the whole ladder; the forward
+  cycle at the same tolerance is timed beside it (gradient / forward ratio).
+* SciPy: central differences with solve_ivp (each method of FD_METHODS, jit-compiled
+  field and Jacobian as in `scipy_baseline.py`), two solves a parameter, step 1e-2 of
+  the value (10 um for the zero crank offset).
+
+The reference is REFERENCE (solver, rtol) in reverse mode; the other solver at the same
+tolerance is printed against it as a check of the reference's own accuracy. A ladder
+row whose gradient is not finite fails (and says so). Wall times exclude compilation
+(best of REPEATS calls for jaxengine; one pass of all solves for finite differences).
+
+Prints the ladders and writes them with the machine to
+benchmarks/results/gradient_ladder.json (`--json` to choose).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxengine as je
+from jaxengine._cache import enable_compilation_cache
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import scipy_baseline as B  # noqa: E402  (the shared cycle, start state and SciPy solve)
+
+S = B.S
+GRADIENT_ACCURACY = 1e-3
+AD_SOLVERS = ("ros34pw2", "rodas4")
+AD_LADDER = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6)
+FD_METHODS = ("LSODA", "BDF")
+FD_LADDER = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+REFERENCE = ("ros34pw2", 1e-8)
+REPEATS = 3
+
+
+def compiled_programs(engine, y0, solver):
+    """(forward, gradient): jitted functions of (parameter dict, rtol array) giving the
+    total friction [J] and its gradient w.r.t. the parameters through `solver`; one
+    compilation each for every tolerance."""
+
+    def friction_of(values, rtol):
+        eng = je.with_params(engine, **values)
+        return B.jaxengine_solve(eng, y0, rtol, float(S.CYCLE), B.LADDER_MAX_STEPS, solver)[0]
+
+    return jax.jit(friction_of), jax.jit(jax.grad(friction_of))
+
+
+def _best_of(f, *args, repeats=REPEATS):
+    out, first = B._timed(f, *args)
+    walls = [B._timed(f, *args)[1] for _ in range(repeats)]
+    return out, first, min(walls) if walls else first
+
+
+def max_relative_error(gradient: dict, reference: dict) -> float:
+    """Largest per-component relative error; inf where a component is not finite."""
+    errors = B.relative_errors(gradient, reference)
+    return max(e if np.isfinite(e) else np.inf for e in errors.values())
+
+
+def ad_ladder(engine, y0, solver, reference, ladder):
+    """The reverse-mode ladder of `solver` up to its first passing tolerance."""
+    values = B._gradient_values(engine)
+    forward, gradient = compiled_programs(engine, y0, solver)
+    rows = []
+    for rtol in ladder:
+        r = jnp.asarray(rtol)
+        g, first, warm = _best_of(gradient, values, r)
+        loss, _, forward_s = _best_of(forward, values, r)
+        g = {k: float(v) for k, v in g.items()}
+        error = max_relative_error(g, reference)
+        row = {
+            "method": f"jaxengine {solver} reverse mode",
+            "rtol": rtol,
+            "friction_J": float(loss),
+            "finite": bool(np.all(np.isfinite(list(g.values())))),
+            "max_relative_error": error,
+            "relative_error": B.relative_errors(g, reference),
+            "passes": bool(error <= GRADIENT_ACCURACY),
+            "wall_s": warm,
+            "first_call_s": first,
+            "forward_s": forward_s,
+            "gradient_over_forward": warm / forward_s,
+            "gradient": g,
+        }
+        rows.append(row)
+        _print_row(row)
+        if row["passes"]:
+            break
+    return rows
+
+
+def fd_ladder(engine, y0, method, reference, ladder):
+    """The central-difference ladder of SciPy's `method` up to its first passing rtol."""
+    rows = []
+    for rtol in ladder:
+        fd = B.fd_gradient(engine, y0, None, method, rtol)
+        error = max_relative_error(fd["gradient"], reference)
+        row = {
+            "method": f"SciPy {method} central differences",
+            "rtol": rtol,
+            "finite": bool(np.all(np.isfinite(list(fd["gradient"].values())))),
+            "max_relative_error": error,
+            "relative_error": B.relative_errors(fd["gradient"], reference),
+            "passes": bool(error <= GRADIENT_ACCURACY and not fd["any_failed"]),
+            "wall_s": fd["wall_s"],
+            "solves": fd["solves"],
+            "any_failed": fd["any_failed"],
+            "gradient": fd["gradient"],
+        }
+        rows.append(row)
+        _print_row(row)
+        if row["passes"]:
+            break
+    return rows
+
+
+def _print_row(row):
+    worst = max(row["relative_error"], key=lambda k: row["relative_error"][k])
+    extra = f"  ({row['gradient_over_forward']:.2f}x forward)" if "forward_s" in row else ""
+    print(
+        f"{row['method']:<36} {row['rtol']:>8.0e} {row['max_relative_error']:>9.2e} "
+        f"{worst:<18} {row['wall_s']:>8.2f} {str(row['passes']):>6}{extra}",
+        flush=True,
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ad-solvers", default=",".join(AD_SOLVERS))
+    parser.add_argument("--fd-methods", default=",".join(FD_METHODS))
+    parser.add_argument("--json", default="benchmarks/results/gradient_ladder.json")
+    args = parser.parse_args()
+    enable_compilation_cache()
+    t_script = time.perf_counter()
+    info = B.machine()
+    print(json.dumps(info), flush=True)
+    engine = je.presets.ricardo_e6()
+    _, layout = S.setup(engine, B.MECHANISM, B.DRIVE)
+    y0 = B.start_state(engine, layout, None)
+    values = B._gradient_values(engine)
+
+    ref_solver, ref_rtol = REFERENCE
+    _, ref_gradient = compiled_programs(engine, y0, ref_solver)
+    reference = {
+        k: float(v) for k, v in B._timed(ref_gradient, values, jnp.asarray(ref_rtol))[0].items()
+    }
+    checks = {}
+    for solver in args.ad_solvers.split(","):
+        if solver != ref_solver:
+            _, check = compiled_programs(engine, y0, solver)
+            g = {k: float(v) for k, v in check(values, jnp.asarray(ref_rtol)).items()}
+            checks[solver] = max_relative_error(g, reference)
+            print(f"{solver} at {ref_rtol:g} against the reference: {checks[solver]:.2e}")
+
+    print(f"\n{'method':<36} {'rtol':>8} {'max err':>9} {'worst':<18} {'wall s':>8} {'pass':>6}")
+    ladders = {}
+    for solver in args.ad_solvers.split(","):
+        ladders[f"jaxengine {solver}"] = ad_ladder(engine, y0, solver, reference, AD_LADDER)
+    for method in args.fd_methods.split(","):
+        ladders[f"SciPy {method}"] = fd_ladder(engine, y0, method, reference, FD_LADDER)
+
+    chosen = {k: next((r for r in rows if r["passes"]), None) for k, rows in ladders.items()}
+    fd = [r for k, r in chosen.items() if k.startswith("SciPy") and r is not None]
+    fastest_fd = min(fd, key=lambda r: r["wall_s"]) if fd else None
+    summary = {}
+    print(f"\nequal gradient accuracy (every component within {GRADIENT_ACCURACY:g}):")
+    for name, row in chosen.items():
+        if row is None:
+            print(f"  {name}: no tolerance of its ladder passes")
+            continue
+        line = f"  {name} at rtol {row['rtol']:g}: {row['wall_s']:.2f} s"
+        if name.startswith("jaxengine"):
+            if fastest_fd is not None:
+                summary[f"{name}: fastest FD over AD time"] = fastest_fd["wall_s"] / row["wall_s"]
+                line += f", {summary[f'{name}: fastest FD over AD time']:.1f}x faster than FD"
+            summary[f"{name}: gradient over forward"] = row["gradient_over_forward"]
+            line += f", {row['gradient_over_forward']:.2f}x its forward cycle"
+        print(line)
+
+    info["load_average_at_end"] = os.getloadavg()
+    out = {
+        "command": " ".join(["benchmarks/gradient_ladder.py", *sys.argv[1:]]),
+        "machine": info,
+        "accuracy_criterion": "max over parameters of |g - g_ref| / |g_ref| <= "
+        f"{GRADIENT_ACCURACY:g}",
+        "parameters": {k: float(v) for k, v in values.items()},
+        "reference": {"solver": ref_solver, "rtol": ref_rtol, "gradient": reference},
+        "reference_checks (max relative error of the other solver at the same rtol)": checks,
+        "ladders": ladders,
+        "chosen": chosen,
+        "summary": summary,
+        "script_wall_s": time.perf_counter() - t_script,
+    }
+    with open(args.json, "w") as f:
+        json.dump(out, f, indent=1, default=float)
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
