@@ -67,11 +67,14 @@ def _resident_mib():
 def _release_compiled_programs(request):
     """After a slow test, drop every compiled program it left in jax's caches.
 
-    A pytest-xdist worker otherwise keeps all the executables of the tests it ran; the
-    slow suite's big programs (periodic gradients, vmapped Jacobians) then pile up to
-    several GiB a worker, and on a 24 GiB machine one more XLA compilation aborted the
-    process (CI of session 11). Set JAXENGINE_TEST_RSS_LOG=path to append each test's
-    resident memory (MiB: before, after, after release, peak) to that file.
+    A pytest-xdist worker otherwise keeps all the executables of the tests it ran, and with
+    them their JIT code's memory mappings: the slow suite's big programs (periodic
+    gradients, vmapped Jacobians) hold thousands each, a worker that keeps them all runs
+    toward the kernel's vm.max_map_count (65530), and in session 11's CI one more XLA
+    compilation aborted the worker with memory to spare. Releasing took a worker from
+    22947 mappings to 3179 (resident memory stays: the allocator keeps it). Set
+    JAXENGINE_TEST_RSS_LOG=path to append each slow test's resident memory (MiB: before,
+    after, after release, peak) to that file.
     """
     log = os.environ.get("JAXENGINE_TEST_RSS_LOG")
     before = _resident_mib()[0] if log else None
