@@ -25,7 +25,8 @@ tight reference in EVERY component (relative to that component):
 The reference is REFERENCE (solver, rtol) in reverse mode; the other solver at the same
 tolerance is printed against it as a check of the reference's own accuracy. A ladder
 row whose gradient is not finite fails (and says so). Wall times exclude compilation
-(best of REPEATS calls for jaxengine; one pass of all solves for finite differences).
+(best of REPEATS calls for jaxengine; one pass of all solves for finite differences);
+each solver's programs are compiled once, for the reference and its ladder.
 
 Prints the ladders and writes them with the machine to
 benchmarks/results/gradient_ladder.json (`--json` to choose).
@@ -83,10 +84,11 @@ def max_relative_error(gradient: dict, reference: dict) -> float:
     return max(e if np.isfinite(e) else np.inf for e in errors.values())
 
 
-def ad_ladder(engine, y0, solver, reference, ladder):
-    """The reverse-mode ladder of `solver` up to its first passing tolerance."""
+def ad_ladder(engine, programs, solver, reference, ladder):
+    """The reverse-mode ladder of `solver` (its `compiled_programs`) up to its first
+    passing tolerance."""
     values = B._gradient_values(engine)
-    forward, gradient = compiled_programs(engine, y0, solver)
+    forward, gradient = programs
     rows = []
     for rtol in ladder:
         r = jnp.asarray(rtol)
@@ -166,22 +168,25 @@ def main() -> None:
     values = B._gradient_values(engine)
 
     ref_solver, ref_rtol = REFERENCE
-    _, ref_gradient = compiled_programs(engine, y0, ref_solver)
+    solvers = args.ad_solvers.split(",")
+    programs = {s: compiled_programs(engine, y0, s) for s in {ref_solver, *solvers}}
+    ref_gradient = programs[ref_solver][1]
     reference = {
         k: float(v) for k, v in B._timed(ref_gradient, values, jnp.asarray(ref_rtol))[0].items()
     }
     checks = {}
-    for solver in args.ad_solvers.split(","):
+    for solver in solvers:
         if solver != ref_solver:
-            _, check = compiled_programs(engine, y0, solver)
-            g = {k: float(v) for k, v in check(values, jnp.asarray(ref_rtol)).items()}
-            checks[solver] = max_relative_error(g, reference)
+            g = programs[solver][1](values, jnp.asarray(ref_rtol))
+            checks[solver] = max_relative_error({k: float(v) for k, v in g.items()}, reference)
             print(f"{solver} at {ref_rtol:g} against the reference: {checks[solver]:.2e}")
 
     print(f"\n{'method':<36} {'rtol':>8} {'max err':>9} {'worst':<18} {'wall s':>8} {'pass':>6}")
     ladders = {}
-    for solver in args.ad_solvers.split(","):
-        ladders[f"jaxengine {solver}"] = ad_ladder(engine, y0, solver, reference, AD_LADDER)
+    for solver in solvers:
+        ladders[f"jaxengine {solver}"] = ad_ladder(
+            engine, programs[solver], solver, reference, AD_LADDER
+        )
     for method in args.fd_methods.split(","):
         ladders[f"SciPy {method}"] = fd_ladder(engine, y0, method, reference, FD_LADDER)
 
