@@ -48,7 +48,10 @@ RPM = 2.0 * np.pi / 60.0  # rad/s per rpm
 
 def _settings(quick: bool) -> dict:
     if quick:
-        return dict(options=dict(RING_ONLY), speeds_rpm=(1200.0, 2400.0), loads_nm=(20.0, 40.0))
+        # at CHECK_RTOL, not RING_ONLY's 1e-6: there the weak offsets' gradients are noise at
+        # 1e-3..1e-2 (a rounding-level change of the ring law moved the crank offset's 0.6 %)
+        quick_options = dict(RING_ONLY, rtol=CHECK_RTOL, atol=CHECK_RTOL)
+        return dict(options=quick_options, speeds_rpm=(1200.0, 2400.0), loads_nm=(20.0, 40.0))
     return dict(
         options=dict(MODELS["coupled"]),
         speeds_rpm=(1200.0, 1800.0, 2400.0),
