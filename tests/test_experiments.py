@@ -60,9 +60,9 @@ def test_sensitivity_map_quick(tmp_path):
         assert (tmp_path / name).stat().st_size > 10_000
     # --check: the saved AD gradient against extrapolated central differences at the middle
     # point (the quick map at rtol 1e-8: measured <= 3.6e-5; at 1e-6 the crank offset's was
-    # noise, 5.6e-4 or 6.4e-3 as rounding moved). The pin offset's micrometre steps, sized for the coupled
-    # model's skirt, are too small for this one: its loss moves 7e-7 J across +-2 um, and
-    # the 0.67 um difference came out 3.5 % off the 2 um one (noise)
+    # noise, 5.6e-4 or 6.4e-3 as rounding moved). The pin offset's micrometre steps, sized
+    # for the coupled model's skirt, are too small for this one: its loss moves 7e-7 J
+    # across +-2 um, and the 0.67 um difference came out 3.5 % off the 2 um one (noise)
     assert module.main(["--quick", "--out", str(tmp_path), "--check"]) == 0
     rows = json.loads((tmp_path / "fd_check.json").read_text())["rows"]
     assert len(rows) == len(module.COLUMNS)
