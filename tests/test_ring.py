@@ -269,6 +269,6 @@ def test_ring_laws_are_finite_with_finite_gradients_at_films_the_solver_may_try(
     assert np.all(np.isfinite(laws(x)))
     assert np.all(np.isfinite(jax.jacrev(laws)(x)))
     assert np.all(np.isfinite(jax.jacfwd(laws)(x)))
-    floor = 0.05 * float(ring.roughness)
+    floor = rg._FILM_FLOOR * float(ring.roughness)
     assert float(ring_film(h, ring.roughness)) >= floor
     np.testing.assert_allclose(ring_film(20 * floor, ring.roughness), 20 * floor, rtol=1e-8)
