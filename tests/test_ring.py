@@ -92,8 +92,28 @@ def test_rupture_root_on_whole_range():
     chi = jnp.linspace(-math.pi / 2, math.pi / 2, 4001)
     u = rg.rupture_angle(chi)
     res = rg._rupture_residual(u, chi)
-    assert np.abs(res).max() < 1e-15  # residual scale ~0.1: Newton to rounding
+    # residual scale ~0.1 and slope ~0.1-1: the table's ~1e-13 rad error
+    assert np.abs(res).max() < 1e-14
     assert np.all(np.diff(u) < 0) and u[0] == pytest.approx(math.pi) and abs(u[-1]) < 1e-12
+
+
+def test_rupture_table_matches_independent_roots_and_slopes():
+    """The interpolated root against brentq on the residual (off the table's nodes), and
+    its derivative against central differences of the brentq roots."""
+    rng = np.random.default_rng(0)
+    chis = np.concatenate([rng.uniform(-math.pi / 2, math.pi / 2, 60), [-1.5707, 0.0, 1.5707]])
+
+    def root(c):
+        return brentq(
+            lambda u: float(rg._rupture_residual(u, c, np)), 1e-9, math.pi - 1e-9, xtol=1e-15
+        )
+
+    err = max(abs(root(c) - float(rg.rupture_angle(c))) for c in chis)
+    assert err < 1e-12
+    slope = jax.vmap(jax.grad(rg.rupture_angle))(jnp.asarray(chis[::6]))
+    step = 1e-5
+    fd = [(root(c + step) - root(c - step)) / (2 * step) for c in chis[::6]]
+    np.testing.assert_allclose(slope, fd, rtol=1e-8)
 
 
 def test_zero_speed_finite_continuous_symmetric():

@@ -73,85 +73,88 @@ def ring_film(min_film, roughness):
     return smooth_floor(min_film, _FILM_FLOOR * roughness)
 
 
-def _sinc(y):
-    """sin(y) / y, smooth and finite at 0 (with its derivatives)."""
-    return jnp.sinc(y / math.pi)
-
-
-def rupture_coefficients(u):
+def rupture_coefficients(u, xp=jnp):
     """(a(u) / u^5, b(u) / u^5) of the rupture condition (module docstring), -.
 
     a / u^5 = int_0^1 s^2 (1 - s^2) S(us)^2 S(u(1-s)) S(u(1+s)) ds,
     b / u^5 = -sin(u) int_0^1 s^3 (1 - s) S(us)^3 S(u(1-s)) ds,   S(y) = sin(y) / y.
+
+    `xp` is the array module: jax.numpy, or numpy to build the rupture table at import
+    (complex u allowed there: the integrands are analytic, so a complex step differentiates).
     """
-    u = jnp.asarray(u)[..., None]
-    s = _GL_S
-    su, sm, sp = _sinc(u * s), _sinc(u * (1.0 - s)), _sinc(u * (1.0 + s))
-    a_hat = jnp.sum(_GL_W * s**2 * (1.0 - s**2) * su**2 * sm * sp, axis=-1)
-    b_hat = -jnp.sin(u[..., 0]) * jnp.sum(_GL_W * s**3 * (1.0 - s) * su**3 * sm, axis=-1)
+    u = xp.asarray(u)[..., None]
+    s, w = np.asarray(_GL_S), np.asarray(_GL_W)
+    su, sm, sp = (xp.sinc(u * k / math.pi) for k in (s, 1.0 - s, 1.0 + s))
+    a_hat = xp.sum(w * s**2 * (1.0 - s**2) * su**2 * sm * sp, axis=-1)
+    b_hat = -xp.sin(u[..., 0]) * xp.sum(w * s**3 * (1.0 - s) * su**3 * sm, axis=-1)
     return a_hat, b_hat
 
 
-def _rupture_residual(u, chi):
-    a_hat, b_hat = rupture_coefficients(u)
-    return jnp.cos(chi) * a_hat + jnp.sin(chi) * b_hat
+def _rupture_residual(u, chi, xp=jnp):
+    a_hat, b_hat = rupture_coefficients(u, xp)
+    return xp.cos(chi) * a_hat + xp.sin(chi) * b_hat
 
 
-def _rupture_guess(chi):
-    x = jnp.clip(chi / (0.5 * math.pi), -1.0, 1.0)
-    return _chebval(x, _GUESS_CHEB)
+def _rupture_table(n_nodes: int):
+    """Rupture roots u and slopes du/dchi on n_nodes uniform chi in [-pi/2, pi/2] (NumPy).
 
+    Newton from the Chebyshev guess, its slope by a complex step (exact to rounding); the
+    slope of the root by the implicit function theorem, du/dchi = -f_chi / f_u."""
+    chi = np.linspace(-0.5 * math.pi, 0.5 * math.pi, n_nodes)
+    u = np.polynomial.chebyshev.chebval(chi / (0.5 * math.pi), _GUESS_CHEB)
 
-def _chebval(x, coefficients):
-    """Clenshaw evaluation of a Chebyshev series (static coefficients)."""
-    b1 = jnp.zeros_like(x)
-    b2 = jnp.zeros_like(x)
-    for c in coefficients[:0:-1]:
-        b1, b2 = 2.0 * x * b1 - b2 + c, b1
-    return x * b1 - b2 + coefficients[0]
+    def f_u(u):
+        return _rupture_residual(u + 1e-30j, chi, np).imag / 1e-30
 
-
-_RUPTURE_NEWTON_STEPS = 4  # from the 2.5e-4 guess: 2.5e-4 -> ~1e-7 -> ~1e-14 -> rounding
-
-
-@jax.custom_jvp
-def _rupture_angle_scalar(chi):
-    """Unrolled Newton on the rupture condition from the Chebyshev guess (no loop)."""
-    u = _rupture_guess(chi)
     for _ in range(_RUPTURE_NEWTON_STEPS):
-        residual, slope = jax.jvp(lambda v: _rupture_residual(v, chi), (u,), (jnp.ones_like(u),))
-        u = u - residual / slope
-    return u
+        u = u - _rupture_residual(u, chi, np) / f_u(u)
+    a_hat, b_hat = rupture_coefficients(u, np)
+    f_chi = -np.sin(chi) * a_hat + np.cos(chi) * b_hat
+    return u, -f_chi / f_u(u)
 
 
-@_rupture_angle_scalar.defjvp
-def _rupture_angle_jvp(primals, tangents):
-    (chi,), (dchi,) = primals, tangents
-    u = _rupture_angle_scalar(chi)
-    _, slope_u = jax.jvp(lambda v: _rupture_residual(v, chi), (u,), (jnp.ones_like(u),))
-    _, slope_chi = jax.jvp(lambda c: _rupture_residual(u, c), (chi,), (jnp.ones_like(chi),))
-    return u, -slope_chi / slope_u * dchi
+# From the 2.5e-4 guess: 2.5e-4 -> ~1e-7 -> ~1e-14 -> rounding; two more for margin (the
+# table is built once, at import, in ~0.1 s).
+_RUPTURE_NEWTON_STEPS = 6
+# Cubic Hermite on 4097 nodes (step 7.7e-4 rad): interpolation error ~1e-13 rad (O(step^4):
+# 4e-11 at 801 nodes), checked against brentq roots in tests/test_ring.py.
+_RUPTURE_NODES = 4097
+_RUPTURE_STEP = math.pi / (_RUPTURE_NODES - 1)
+_RUPTURE_U, _RUPTURE_SLOPE = (jnp.asarray(a) for a in _rupture_table(_RUPTURE_NODES))
 
 
-@jnp.vectorize
 def rupture_angle(chi):
     """Rupture angle u = xb_r + pi/2 in [0, pi] for the kinematic angle chi = atan2(V, |U|).
 
-    Root of cos(chi) a(u) + sin(chi) b(u) = 0: a fixed number of Newton steps from a
-    Chebyshev starting point (straight-line code, no solver loop: this sits inside the
-    ring law, inside the implicit stages of every solver step), differentiated
-    implicitly, du/dchi = -f_chi / f_u (a custom JVP, so forward and reverse mode both
-    work). chi = -pi/2 (pure closing squeeze) gives u = pi, chi = 0 (pure sliding)
-    u = pi/2 + atan(0.4751), chi = pi/2 (pure separation) u = 0; the roots are simple on
-    the whole range.
+    The root of cos(chi) a(u) + sin(chi) b(u) = 0, by cubic Hermite interpolation of a
+    table of the roots and their exact slopes (`_rupture_table`, built at import by Newton
+    to rounding): ~1e-13 rad, straight-line code of one gather (this sits inside the ring
+    law, inside the Newton solve for the squeeze velocity, inside every solver stage: the
+    Newton iterations it replaces were half the vector field's time). Differentiable in
+    both modes; the derivative is the interpolant's, C^1. chi = -pi/2 (pure closing
+    squeeze) gives u = pi, chi = 0 (pure sliding) u = pi/2 + atan(0.4751), chi = pi/2
+    (pure separation) u = 0; the roots are simple on the whole range.
 
     Args:
-        chi: rad, in [-pi/2, pi/2].
+        chi: rad, in [-pi/2, pi/2] (beyond it the end cubic extrapolates).
 
     Returns:
-        u, rad.
+        u, rad, broadcast over chi.
     """
-    return _rupture_angle_scalar(chi)
+    x = (jnp.asarray(chi, jnp.float64) + 0.5 * math.pi) / _RUPTURE_STEP
+    # Only the interval index is clipped (no clip of chi itself: its derivative stays exact
+    # at chi = +-pi/2, which U = 0 reaches exactly).
+    i = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, _RUPTURE_NODES - 2)
+    t = x - i
+    u0, u1 = _RUPTURE_U[i], _RUPTURE_U[i + 1]
+    s0, s1 = _RUPTURE_SLOPE[i] * _RUPTURE_STEP, _RUPTURE_SLOPE[i + 1] * _RUPTURE_STEP
+    t2, t3 = t * t, t * t * t
+    return (
+        (2 * t3 - 3 * t2 + 1) * u0
+        + (t3 - 2 * t2 + t) * s0
+        + (-2 * t3 + 3 * t2) * u1
+        + (t3 - t2) * s1
+    )
 
 
 def _load_shape(u):
