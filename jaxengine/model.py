@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from . import dynamics, gas, kinematics, tribology
 from .dynamics import Mechanism
 from .elastic.flex import INTERFACE, CrankModes, RodModes, crank_modes, rod_modes
+from .narrow import narrow_jvp
 from .params import Engine
 
 DRIVES = ("dynamometer", "prescribed_speed")
@@ -170,6 +171,21 @@ def _ring(engine: Engine, model, q, qd, h_ring, p_gas, piston_velocity, channels
     return force, h_rate
 
 
+@narrow_jvp
+def _skirt_both_sides(
+    eta, piston_velocity, lateral, tilt, lateral_velocity, tilt_rate, skirt, surfaces
+):
+    """SkirtResult of the thrust (index 0) and anti-thrust (1) sides: one vmapped law.
+
+    A narrow JVP (`narrow.py`): in the solvers' Jacobian its ~5 live inputs (piston
+    velocity, lateral, tilt and their rates) carry the 16 state tangents across its grid."""
+    return jax.vmap(
+        lambda side: tribology.skirt_side(
+            side, eta, piston_velocity, lateral, tilt, lateral_velocity, tilt_rate, skirt, surfaces
+        )
+    )(jnp.array([1.0, -1.0]))
+
+
 def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, powers):
     """Thrust and anti-thrust skirt films: lateral force, moment and friction.
 
@@ -178,19 +194,16 @@ def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, power
     skirt = engine.skirt
     eta = _viscosity(engine, engine.lubricant.liner_temperature)
     sides = jnp.array([1.0, -1.0])
-    res = jax.vmap(
-        lambda side: tribology.skirt_side(
-            side,
-            eta,
-            piston_velocity,
-            c["lateral"],
-            c["tilt"],
-            cd["lateral"],
-            cd["tilt"],
-            skirt,
-            engine.surfaces,
-        )
-    )(sides)
+    res = _skirt_both_sides(
+        eta,
+        piston_velocity,
+        c["lateral"],
+        c["tilt"],
+        cd["lateral"],
+        cd["tilt"],
+        skirt,
+        engine.surfaces,
+    )
     normal = dynamics.coordinate_torque(
         mech, "lateral", jnp.sum(res.force_x)
     ) + dynamics.coordinate_torque(mech, "tilt", jnp.sum(res.moment))

@@ -34,6 +34,8 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
+from .narrow import narrowed
+
 GAMMA = 0.25
 # Stage abscissae c_i and the f_t coefficients d_i (stages 5 and 6 sit at t0 + h, d = 0).
 C_NODES = (0.0, 0.386, 0.21, 0.63, 1.0, 1.0)
@@ -108,7 +110,8 @@ def linearise(field, t0, y0, active=None):
     def directional(dt, dy):
         return jax.jvp(field, (t0, y0), (dt, dy))
 
-    f0, tangents = jax.vmap(directional, out_axes=(None, 0))(basis_t, basis_y)
+    with narrowed():  # blocks of few inputs carry the tangents as J_block @ d inputs
+        f0, tangents = jax.vmap(directional, out_axes=(None, 0))(basis_t, basis_y)
     jac = jnp.zeros((n, n), y0.dtype).at[:, index].set(tangents[:-1].T)
     return f0, jac, tangents[-1]
 
