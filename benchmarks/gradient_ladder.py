@@ -187,7 +187,7 @@ def main() -> None:
         ladders[f"jaxengine {solver}"] = ad_ladder(
             engine, programs[solver], solver, reference, AD_LADDER
         )
-    for method in args.fd_methods.split(","):
+    for method in filter(None, args.fd_methods.split(",")):  # --fd-methods "": none
         ladders[f"SciPy {method}"] = fd_ladder(engine, y0, method, reference, FD_LADDER)
 
     chosen = {k: next((r for r in rows if r["passes"]), None) for k, rows in ladders.items()}

@@ -444,6 +444,7 @@ def machine() -> dict:
         "scipy": scipy.__version__,
         "numpy": np.__version__,
         "device": str(jax.devices()[0]),
+        "device_count": len(jax.devices()),
         "load_average_at_start": os.getloadavg(),
     }
 

@@ -3,17 +3,21 @@
 Not a timed test: run it by hand,
 
     .venv/bin/python benchmarks/step_profile.py
+    .venv/bin/python benchmarks/step_profile.py --batch 256   # vmapped, ms per lane
 
 Each piece is evaluated N times inside one compiled `fori_loop` (no dispatch overhead per
 call) at the start state of `scipy_baseline.py`, and the fastest of five runs is printed
 per evaluation: the vector field, one jvp, the Rosenbrock Jacobian (`rodas.linearise`:
 one vmapped jvp per active column and one for d/dt), the same by reverse mode, and one
 step of each Rosenbrock solver (Rodas4: Jacobian + 6 stages; ROS34PW2: Jacobian + 4
-stages, and without the Jacobian, i.e. a step that reuses one).
+stages, and without the Jacobian, i.e. a step that reuses one). With --batch B each piece
+is vmapped over B copies of the state (each moved by a relative 1e-6 k) and the time is
+divided by B: the cost of a design in a vmapped sweep's step.
 """
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import diffrax
@@ -28,7 +32,12 @@ from jaxengine.rosw import Ros34PW2
 N = 200
 
 
-def per_call_ms(g, y0, phi0) -> float:
+def per_call_ms(g, y0, phi0, batch=0) -> float:
+    """ms per evaluation of g(phi, y) (per lane with a batch)."""
+    if batch:
+        g = jax.vmap(g, in_axes=(None, 0))
+        y0 = y0[None, :] * (1.0 + 1e-6 * jnp.arange(batch)[:, None])
+
     @jax.jit
     def run(y):
         def body(i, acc):
@@ -44,10 +53,13 @@ def per_call_ms(g, y0, phi0) -> float:
         t0 = time.perf_counter()
         jax.block_until_ready(run(y0))
         best = min(best, time.perf_counter() - t0)
-    return best / N * 1e3
+    return best / N * 1e3 / max(batch, 1)
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, default=0, help="vmap over this many states")
+    batch = parser.parse_args().batch
     engine = je.presets.ricardo_e6()
     model, layout = S.setup(engine, MECHANISM, DRIVE)
     y0 = start_state(engine, layout, None)
@@ -74,9 +86,10 @@ def main() -> None:
         "ROS34PW2 step, fresh Jacobian": step(S._solver("ros34pw2", layout)),
         "ROS34PW2 step, kept Jacobian": step(reuse, reuse_state),
     }
-    print(f"state size {y0.size}, {len(active)} active columns; ms per evaluation:")
+    per = f"per lane of a batch of {batch}" if batch else "per evaluation"
+    print(f"state size {y0.size}, {len(active)} active columns; ms {per}:")
     for name, g in pieces.items():
-        print(f"  {name:<40} {per_call_ms(g, y0, phi0):8.3f}", flush=True)
+        print(f"  {name:<40} {per_call_ms(g, y0, phi0, batch):8.3f}", flush=True)
 
 
 if __name__ == "__main__":

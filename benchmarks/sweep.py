@@ -6,6 +6,13 @@ Not a timed test: run it by hand, e.g.
     .venv/bin/python benchmarks/sweep.py                  # one transient cycle a design
     .venv/bin/python benchmarks/sweep.py --periodic       # the periodic orbit a design
     .venv/bin/python benchmarks/sweep.py --sizes 1,8 --json /tmp/sweep.json   # smoke run
+    XLA_FLAGS=--xla_force_host_platform_device_count=2 .venv/bin/python benchmarks/sweep.py
+
+With more than one device (CPU devices forced as above: one per core) each size is also
+run dealt out: the N designs split into one block per device, each block the same vmapped
+program on its own device, all dispatched before any is awaited (what `optim.sweep` does
+with whole chunks), so the cores run in parallel; XLA's CPU backend runs one program on
+about one core.
 
 The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the
@@ -72,6 +79,16 @@ def _timed(f, *args):
     return out, time.perf_counter() - t0
 
 
+def _dealt(vmapped, xs, devices):
+    """vmapped on one block of xs per device, dispatched together; joined on the host."""
+    blocks = np.array_split(np.asarray(xs), len(devices))
+    running = [vmapped(jax.device_put(b, d)) for b, d in zip(blocks, devices, strict=True)]
+    losses, oks = zip(*jax.block_until_ready(running), strict=True)
+    return np.concatenate([np.asarray(v) for v in losses]), np.concatenate(
+        [np.asarray(v) for v in oks]
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periodic", action="store_true", help="periodic orbit per design")
@@ -96,9 +113,11 @@ def main() -> None:
         loop_elapsed.append(time.perf_counter() - t0)
     loop_losses = np.array(loop_losses)
 
+    devices = jax.devices()
     print(
         f"{'N':>5} {'loop s':>9} {'loop /s':>8} {'vmap s':>9} {'vmap /s':>8} {'ratio':>6}"
         f" {'compile s':>9} {'max rel diff':>12} {'failed':>6}"
+        + (f" {'dealt s':>9} {'ratio':>6} {'dealt diff':>10}" if len(devices) > 1 else "")
     )
     rows = []
     vmapped = jax.jit(jax.vmap(run))
@@ -120,11 +139,25 @@ def main() -> None:
             "failed_vmap": int(np.sum(~np.asarray(oks))),
             "failed_loop": int(np.sum(~np.array(loop_ok[:n]))),
         }
+        dealt = ""
+        if len(devices) > 1 and n >= len(devices):
+            _timed(_dealt, vmapped, xs[:n], devices)  # compiles the block size
+            (d_losses, d_oks), d_wall = _timed(_dealt, vmapped, xs[:n], devices)
+            d_diff = np.max(np.abs(d_losses - loop_losses[:n]) / np.abs(loop_losses[:n]))
+            row.update(
+                devices=len(devices),
+                dealt_s=d_wall,
+                dealt_designs_per_s=n / d_wall,
+                dealt_over_loop_throughput=loop_s / d_wall,
+                dealt_max_relative_difference=float(d_diff),
+                failed_dealt=int(np.sum(~d_oks)),
+            )
+            dealt = f" {d_wall:>9.2f} {loop_s / d_wall:>6.2f} {d_diff:>10.2e}"
         rows.append(row)
         print(
             f"{n:>5} {loop_s:>9.2f} {n / loop_s:>8.3f} {wall:>9.2f} {n / wall:>8.3f}"
             f" {loop_s / wall:>6.2f} {first - wall:>9.1f} {diff:>12.2e}"
-            f" {row['failed_vmap']:>6}",
+            f" {row['failed_vmap']:>6}" + dealt,
             flush=True,
         )
     info["load_average_at_end"] = os.getloadavg()
