@@ -3,7 +3,7 @@
 The solvers' Jacobian (`rodas.linearise`) pushes one tangent per state column (16 for the
 coupled E6) through the whole vector field. A block such as the two-sided skirt law does
 its work on a 2 x 129 grid but depends on five state scalars: carrying 16 tangents across
-the grid costs ~3x what its Jacobian with respect to those five inputs costs. `narrow_jvp`
+the grid costs ~2x what its Jacobian with respect to those five inputs costs. `narrow_jvp`
 wraps such a block so that, while `narrowed()` is active, its JVP is
 
     d out = J_live @ d x_live,

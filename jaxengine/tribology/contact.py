@@ -85,22 +85,28 @@ def _build_table(n: float):
 _TABLES = {2.0: _build_table(2.0), 2.5: _build_table(2.5)}
 
 
+def uniform_hermite(x, lo, step, values, slopes):
+    """Cubic Hermite interpolant at x of nodal `values` and `slopes` (d value / dx) on the
+    uniform grid lo + k step, k = 0 .. len - 1 (static tables). C^1; beyond the grid the
+    end cubics extrapolate. Error O(step^4) times the fourth derivative."""
+    s = (x - lo) / step
+    i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, values.shape[0] - 2)
+    t = s - i
+    v0, v1, s0, s1 = values[i], values[i + 1], slopes[i] * step, slopes[i + 1] * step
+    t2, t3 = t * t, t * t * t
+    return (
+        (2 * t3 - 3 * t2 + 1) * v0
+        + (t3 - 2 * t2 + t) * s0
+        + (-2 * t3 + 3 * t2) * v1
+        + (t3 - t2) * s1
+    )
+
+
 def _f_table(n: float, lam):
     """F_n(lam) from the Hermite table of g_n (lam beyond the table: g_n extrapolated
     linearly below, F underflows to 0 above)."""
     g_tab, s_tab = _TABLES[n]
-    x = (jnp.clip(lam, _TABLE_LO, _TABLE_HI) - _TABLE_LO) / _TABLE_STEP
-    i = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, g_tab.shape[0] - 2)
-    u = x - i
-    h = _TABLE_STEP
-    g0, g1, s0, s1 = g_tab[i], g_tab[i + 1], s_tab[i] * h, s_tab[i + 1] * h
-    u2, u3 = u * u, u * u * u
-    g = (
-        (2 * u3 - 3 * u2 + 1) * g0
-        + (u3 - 2 * u2 + u) * s0
-        + (-2 * u3 + 3 * u2) * g1
-        + (u3 - u2) * s1
-    )
+    g = uniform_hermite(jnp.clip(lam, _TABLE_LO, _TABLE_HI), _TABLE_LO, _TABLE_STEP, g_tab, s_tab)
     below = jnp.minimum(lam - _TABLE_LO, 0.0)  # linear extrapolation of g below the table
     g = g + below * s_tab[0]
     return jnp.exp(g - 0.5 * lam**2)

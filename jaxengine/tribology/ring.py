@@ -42,7 +42,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import params
-from .contact import asperity_area, asperity_load, conjunction_friction, smooth_floor
+from .contact import (
+    asperity_area,
+    asperity_load,
+    conjunction_friction,
+    smooth_floor,
+    uniform_hermite,
+)
 
 # 24-point Gauss-Legendre on [0, 1]: the integrands are entire in s and u <= pi, so the rule is
 # exact to ~1e-16 (checked against scipy quad in tests/test_ring.py).
@@ -141,20 +147,9 @@ def rupture_angle(chi):
     Returns:
         u, rad, broadcast over chi.
     """
-    x = (jnp.asarray(chi, jnp.float64) + 0.5 * math.pi) / _RUPTURE_STEP
-    # Only the interval index is clipped (no clip of chi itself: its derivative stays exact
-    # at chi = +-pi/2, which U = 0 reaches exactly).
-    i = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, _RUPTURE_NODES - 2)
-    t = x - i
-    u0, u1 = _RUPTURE_U[i], _RUPTURE_U[i + 1]
-    s0, s1 = _RUPTURE_SLOPE[i] * _RUPTURE_STEP, _RUPTURE_SLOPE[i + 1] * _RUPTURE_STEP
-    t2, t3 = t * t, t * t * t
-    return (
-        (2 * t3 - 3 * t2 + 1) * u0
-        + (t3 - 2 * t2 + t) * s0
-        + (-2 * t3 + 3 * t2) * u1
-        + (t3 - t2) * s1
-    )
+    # No clip of chi: its derivative stays exact at chi = +-pi/2, which U = 0 reaches.
+    chi = jnp.asarray(chi, jnp.float64)
+    return uniform_hermite(chi, -0.5 * math.pi, _RUPTURE_STEP, _RUPTURE_U, _RUPTURE_SLOPE)
 
 
 def _load_shape(u):
