@@ -12,7 +12,9 @@ one vmapped jvp per active column and one for d/dt), the same by reverse mode, a
 step of each Rosenbrock solver (Rodas4: Jacobian + 6 stages; ROS34PW2: Jacobian + 4
 stages, and without the Jacobian, i.e. a step that reuses one). With --batch B each piece
 is vmapped over B copies of the state (each moved by a relative 1e-6 k) and the time is
-divided by B: the cost of a design in a vmapped sweep's step.
+divided by B: the cost of a design in a vmapped sweep's step. Without --batch, two laws
+alone at typical inputs follow (`law_pieces`): the ring's radial balance and the
+two-sided skirt law (value, 16 jvps, Jacobian in its 5 inputs).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ import jax.numpy as jnp
 from scipy_baseline import DRIVE, MECHANISM, S, start_state
 
 import jaxengine as je
+from jaxengine import tribology
+from jaxengine.model import _viscosity as lubricant_viscosity
 from jaxengine.rodas import linearise
 from jaxengine.rosw import Ros34PW2
 
@@ -54,6 +58,48 @@ def per_call_ms(g, y0, phi0, batch=0) -> float:
         jax.block_until_ready(run(y0))
         best = min(best, time.perf_counter() - t0)
     return best / N * 1e3 / max(batch, 1)
+
+
+def law_pieces(engine, phi0) -> dict:
+    """Two laws of the vector field at typical mid-stroke inputs (t moves them slightly):
+    the ring's radial balance (its Newton solve for the squeeze velocity), and the
+    two-sided skirt law: its value, 16 jvps through it (what the Jacobian of the field
+    pushes across its grid) and its Jacobian with respect to its 5 inputs."""
+    ring, lub = engine.ring, engine.lubricant
+    eta = float(lubricant_viscosity(engine, lub.liner_temperature))
+    sides = jnp.array([1.0, -1.0])
+    inputs = jnp.array([5.0, 1e-5, 1e-4, 1e-3, 1e-2])  # U m/s, x m, tilt, x' m/s, tilt' 1/s
+    directions = jnp.eye(16)[:, :5] + 0.1
+
+    def ring_balance(t, y):
+        film = 2e-6 * (1.0 + 1e-6 * (t - phi0))
+        return tribology.ring_radial_balance(
+            eta, 5.0, film, 2e6, ring, engine.surfaces, engine.geometry.bore, 1e5
+        )[0]
+
+    def skirt(x):
+        def one(side):
+            r = tribology.skirt_side(side, eta, *x, engine.skirt, engine.surfaces)
+            return jnp.stack([r.force_x, r.moment, r.friction])
+
+        return jax.vmap(one)(sides)
+
+    def skirt_value(t, y):
+        return skirt(inputs * (1.0 + 1e-6 * (t - phi0)))
+
+    def skirt_16_jvps(t, y):
+        x = inputs * (1.0 + 1e-6 * (t - phi0))
+        return jax.vmap(lambda d: jax.jvp(skirt, (x,), (d,))[1])(directions)
+
+    def skirt_5_inputs(t, y):
+        return jax.jacfwd(skirt)(inputs * (1.0 + 1e-6 * (t - phi0)))
+
+    return {
+        "ring radial balance (law alone)": ring_balance,
+        "skirt law, both sides (law alone)": skirt_value,
+        "skirt law, 16 jvps": skirt_16_jvps,
+        "skirt law, Jacobian in its 5 inputs": skirt_5_inputs,
+    }
 
 
 def main() -> None:
@@ -86,6 +132,8 @@ def main() -> None:
         "ROS34PW2 step, fresh Jacobian": step(S._solver("ros34pw2", layout)),
         "ROS34PW2 step, kept Jacobian": step(reuse, reuse_state),
     }
+    if not batch:  # the laws at typical inputs (they do not depend on the state here)
+        pieces.update(law_pieces(engine, phi0))
     per = f"per lane of a batch of {batch}" if batch else "per evaluation"
     print(f"state size {y0.size}, {len(active)} active columns; ms {per}:")
     for name, g in pieces.items():
