@@ -68,7 +68,8 @@ def test_narrow_jvp_reverse_and_second_order_modes():
 
 
 def test_outside_narrowed_the_block_is_the_plain_function():
-    assert jax.make_jaxpr(lambda x: outer(x, NARROW))(X).eqns[0].primitive.name != "custom_jvp_call"
+    plain = jax.make_jaxpr(lambda x: outer(x, NARROW))(X).eqns
+    assert all(e.primitive.name != "custom_jvp_call" for e in plain)
     with narrow.narrowed():
         eqns = jax.make_jaxpr(lambda x: outer(x, NARROW))(X).eqns
     assert any(e.primitive.name == "custom_jvp_call" for e in eqns)
