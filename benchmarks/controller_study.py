@@ -5,9 +5,10 @@ Not a timed test: run it by hand,
     .venv/bin/python benchmarks/controller_study.py
 
 One coupled cycle from the start state of `scipy_baseline.py`, integrated as
-`simulate.integrate_cycle` does (same solver, t0, dt0, SaveAt) but with each PI(D)
-controller of CONTROLLERS (diffrax's PIDController: pcoeff, icoeff, dcoeff; safety 0.9,
-factormax 10 unless the row says otherwise) at each rtol = atol of RTOLS. Prints the
+`simulate.integrate_cycle` does (`scipy_baseline._integrate`: same solver, t0, dt0,
+SaveAt) but with each PI(D) controller of CONTROLLERS (diffrax's PIDController: pcoeff,
+icoeff, dcoeff; safety 0.9, factormax 10 unless the row says otherwise) at each
+rtol = atol of RTOLS. Prints the
 accepted and rejected steps, the error of the cycle's total friction against the
 reference of `scipy_baseline.py` (Rodas4 at 1e-10) and the wall time (fastest of three
 warm calls). Step counts and errors are deterministic; wall times are this machine's.
@@ -26,7 +27,15 @@ import diffrax
 import jax
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from scipy_baseline import DRIVE, MECHANISM, S, machine, start_state, total_friction  # noqa: E402
+from scipy_baseline import (  # noqa: E402
+    DRIVE,
+    MECHANISM,
+    S,
+    _integrate,
+    machine,
+    start_state,
+    total_friction,
+)
 
 import jaxengine as je  # noqa: E402
 
@@ -46,36 +55,23 @@ CONTROLLERS = (
 def solve(engine, y0, solver, rtol, controller):
     pcoeff, icoeff, dcoeff, factormax = controller
     model, layout = S.setup(engine, MECHANISM, DRIVE)
-    phi0 = S.cycle_start(engine)
+    coefficients = dict(pcoeff=pcoeff, icoeff=icoeff, dcoeff=dcoeff, factormax=factormax)
 
     @jax.jit
     def run(y0):
-        sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(S.vector_field),
-            S._solver(solver, layout),
-            t0=phi0,
-            t1=phi0 + S.CYCLE,
-            dt0=1e-3,
-            y0=y0,
-            args=(engine, model, layout),
-            saveat=diffrax.SaveAt(t1=True),
-            stepsize_controller=diffrax.PIDController(
-                rtol=rtol,
-                atol=rtol,
-                pcoeff=pcoeff,
-                icoeff=icoeff,
-                dcoeff=dcoeff,
-                factormax=factormax,
-            ),
-            max_steps=100_000,
-            throw=False,
+        y1, accepted, rejected, _ = _integrate(
+            engine,
+            model,
+            layout,
+            y0,
+            rtol,
+            None,
+            100_000,
+            diffrax.RecursiveCheckpointAdjoint(),
+            solver,
+            controller=coefficients,
         )
-        stats = sol.stats
-        return (
-            total_friction(layout, sol.ys[-1]),
-            stats["num_accepted_steps"],
-            stats["num_rejected_steps"],
-        )
+        return total_friction(layout, y1), accepted, rejected
 
     jax.block_until_ready(run(y0))
     best = float("inf")

@@ -106,15 +106,19 @@ def total_friction(layout, y):
     return -sum(frictions, jnp.zeros(()))
 
 
-def _integrate(engine, model, layout, y0, rtol, span, max_steps, adjoint, solver="rodas4"):
+def _integrate(
+    engine, model, layout, y0, rtol, span, max_steps, adjoint, solver="rodas4", controller=None
+):
     """Final state, accepted and rejected steps and result code of jaxengine's solve.
 
     solver: a name of `simulate.SOLVERS`, for ros34pw2 optionally with ":N", its
-    jacobian_age. span None: `simulate.integrate_cycle` (the whole cycle). Otherwise the
-    same solver and controller (copied from integrate_cycle) over the first `span` radians."""
+    jacobian_age. span None and no controller: `simulate.integrate_cycle` (the whole
+    cycle). Otherwise the same solver and controller (copied from integrate_cycle) over the
+    first `span` radians (None: the whole cycle), with `controller` (PIDController keyword
+    arguments, e.g. pcoeff, icoeff, factormax) overriding integrate_cycle's coefficients."""
     name, _, age = solver.partition(":")
     age = int(age or 1)
-    if span is None:
+    if span is None and controller is None:
         numerics = S.Numerics(
             rtol=rtol, atol=rtol, max_steps=max_steps, solver=name, jacobian_age=age
         )
@@ -127,12 +131,14 @@ def _integrate(engine, model, layout, y0, rtol, span, max_steps, adjoint, solver
             diffrax.ODETerm(S.vector_field),
             S._solver(name, layout, age),
             t0=phi0,
-            t1=phi0 + span,
+            t1=phi0 + (S.CYCLE if span is None else span),
             dt0=1e-3,
             y0=y0,
             args=(engine, model, layout),
             saveat=diffrax.SaveAt(t1=True),
-            stepsize_controller=diffrax.PIDController(rtol=rtol, atol=rtol, pcoeff=0.3, icoeff=0.4),
+            stepsize_controller=diffrax.PIDController(
+                rtol=rtol, atol=rtol, **{"pcoeff": 0.3, "icoeff": 0.4, **(controller or {})}
+            ),
             max_steps=max_steps,
             adjoint=adjoint,
             throw=False,

@@ -18,6 +18,7 @@ from .narrow import narrow_jvp
 from .params import Engine
 
 DRIVES = ("dynamometer", "prescribed_speed")
+SKIRT_SIDES = (1.0, -1.0)  # thrust (+x), anti-thrust: the order of the skirt results
 
 
 class Model(eqx.Module):
@@ -183,7 +184,7 @@ def _skirt_both_sides(
         lambda side: tribology.skirt_side(
             side, eta, piston_velocity, lateral, tilt, lateral_velocity, tilt_rate, skirt, surfaces
         )
-    )(jnp.array([1.0, -1.0]))
+    )(jnp.array(SKIRT_SIDES))
 
 
 def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, powers):
@@ -193,7 +194,6 @@ def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, power
     mech = model.mechanism
     skirt = engine.skirt
     eta = _viscosity(engine, engine.lubricant.liner_temperature)
-    sides = jnp.array([1.0, -1.0])
     res = _skirt_both_sides(
         eta,
         piston_velocity,
@@ -214,7 +214,7 @@ def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, power
         if mech.conjunctions:
             arm = radius if mech.skirt_friction_moment else 0.0
 
-            def surface_point(q, side=sides[k], arm=arm):
+            def surface_point(q, side=SKIRT_SIDES[k], arm=arm):
                 return dynamics.piston_point(engine, _coords(model, q), z_mid, side * arm)
 
             friction = res.friction[k]

@@ -53,8 +53,7 @@ from .contact import (
 # 24-point Gauss-Legendre on [0, 1]: the integrands are entire in s and u <= pi, so the rule is
 # exact to ~1e-16 (checked against scipy quad in tests/test_ring.py).
 _GL_S, _GL_W = np.polynomial.legendre.leggauss(24)
-_GL_S = jnp.asarray(0.5 * (_GL_S + 1.0))
-_GL_W = jnp.asarray(0.5 * _GL_W)
+_GL_S, _GL_W = 0.5 * (_GL_S + 1.0), 0.5 * _GL_W  # NumPy: constants for both array modules
 
 # Chebyshev fit of the rupture root u(chi) on chi in [-pi/2, pi/2] (max error 2.5e-4):
 # only the Newton starting point, so three Newton steps reach machine precision.
@@ -89,7 +88,7 @@ def rupture_coefficients(u, xp=jnp):
     (complex u allowed there: the integrands are analytic, so a complex step differentiates).
     """
     u = xp.asarray(u)[..., None]
-    s, w = np.asarray(_GL_S), np.asarray(_GL_W)
+    s, w = _GL_S, _GL_W
     su, sm, sp = (xp.sinc(u * k / math.pi) for k in (s, 1.0 - s, 1.0 + s))
     a_hat = xp.sum(w * s**2 * (1.0 - s**2) * su**2 * sm * sp, axis=-1)
     b_hat = -xp.sin(u[..., 0]) * xp.sum(w * s**3 * (1.0 - s) * su**3 * sm, axis=-1)
@@ -136,7 +135,7 @@ def rupture_angle(chi):
     table of the roots and their exact slopes (`_rupture_table`, built at import by Newton
     to rounding): ~1e-13 rad, straight-line code of one gather (this sits inside the ring
     law, inside the Newton solve for the squeeze velocity, inside every solver stage: the
-    Newton iterations it replaces were half the vector field's time). Differentiable in
+    Newton iterations it replaces were a third of the vector field's time). Differentiable in
     both modes; the derivative is the interpolant's, C^1. chi = -pi/2 (pure closing
     squeeze) gives u = pi, chi = 0 (pure sliding) u = pi/2 + atan(0.4751), chi = pi/2
     (pure separation) u = 0; the roots are simple on the whole range.
