@@ -29,6 +29,7 @@ from scipy_baseline import DRIVE, MECHANISM, S, start_state
 
 import jaxengine as je
 from jaxengine import tribology
+from jaxengine.model import SKIRT_GRID
 from jaxengine.model import _viscosity as lubricant_viscosity
 from jaxengine.rodas import linearise
 from jaxengine.rosw import Ros34PW2
@@ -79,7 +80,9 @@ def law_pieces(engine, phi0) -> dict:
 
     def skirt(x):
         def one(side):
-            r = tribology.skirt_side(side, eta, *x, engine.skirt, engine.surfaces)
+            r = tribology.skirt_side(
+                side, eta, *x, engine.skirt, engine.surfaces, n_grid=SKIRT_GRID
+            )
             return jnp.stack([r.force_x, r.moment, r.friction])
 
         return jax.vmap(one)(sides)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import jax
 import jax.numpy as jnp
@@ -11,6 +12,7 @@ import pytest
 from scipy.linalg import solve_banded
 
 from jaxengine import presets
+from jaxengine.model import SKIRT_GRID
 from jaxengine.tribology.skirt import skirt_pressure, skirt_side
 
 ETA = 0.01  # Pa s, a warm engine oil
@@ -312,3 +314,31 @@ def test_pressure_profile_shape(engine):
     np.testing.assert_allclose(float(z[0]), float(engine.skirt.top_above_pin - engine.skirt.length))
     np.testing.assert_allclose([float(p[0]), float(p[-1])], [0.0, 0.0], atol=1e-6)
     assert float(jnp.max(p)) > 1e4
+
+
+def test_model_grid_is_converged_on_engine_states(engine):
+    """The vector field's grid (model.SKIRT_GRID) against 2048 segments, both sides, at
+    states spanning a coupled E6 cycle (piston speed to 11 m/s, lateral -13..32 um, tilt
+    -14..24 urad, their rates): force and moment within 1e-5 of their peaks, friction
+    (first order in the grid: the pressure clip is a step on the grid's scale) within 1e-3."""
+    states = jnp.asarray(
+        list(
+            itertools.product(
+                [-11.0, -4.0, 0.5, 6.0, 11.0],
+                [-1.3e-5, 1.0e-5, 3.2e-5],
+                [-1.4e-5, 2.4e-5],
+                [-7e-3, 1.4e-2],
+                [1.5e-2],
+            )
+        )
+    )
+    for side in (1.0, -1.0):
+        out = []
+        for n in (SKIRT_GRID, 2048):
+            r = jax.vmap(
+                lambda s, side=side, n=n: _side(side, ETA, *s, engine.skirt, engine.surfaces, n)
+            )(states)
+            out.append(np.stack([np.asarray(r.force_x), np.asarray(r.moment), r.friction]))
+        coarse, fine = out
+        error = np.abs(coarse - fine).max(axis=1) / np.abs(fine).max(axis=1)
+        assert np.all(error < [1e-5, 1e-5, 1e-3]), (side, error)
