@@ -21,6 +21,12 @@ tight reference in EVERY component (relative to that component):
 * SciPy: central differences with solve_ivp (each method of FD_METHODS, jit-compiled
   field and Jacobian as in `scipy_baseline.py`), two solves a parameter, step 1e-2 of
   the value (10 um for the zero crank offset).
+* SciPy with studied steps (`--fd-step-study`, LSODA by default): the standard steps
+  stop converging (truncation: the loss curves on a micrometre scale in pin offset), so
+  a study first picks each parameter's step from the standard one times FD_STEP_SCALES
+  at the ladder's tightest rtol, the one closest to the reference (an oracle, the most
+  favourable choice for finite differences; the study's 84 solves are not counted), and
+  these steps then climb the ladder.
 
 The reference is REFERENCE (solver, rtol) in reverse mode; the other solver at the same
 tolerance is printed against it as a check of the reference's own accuracy. A ladder
@@ -56,6 +62,7 @@ AD_SOLVERS = ("ros34pw2", "rodas4")
 AD_LADDER = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6)
 FD_METHODS = ("LSODA", "BDF")
 FD_LADDER = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+FD_STEP_SCALES = (1.0, 0.1, 0.01)  # the step study's candidates, times the standard steps
 REFERENCE = ("ros34pw2", 1e-8)
 REPEATS = 3
 
@@ -117,14 +124,40 @@ def ad_ladder(engine, programs, solver, reference, ladder):
     return rows
 
 
-def fd_ladder(engine, y0, method, reference, ladder):
-    """The central-difference ladder of SciPy's `method` up to its first passing rtol."""
+def fd_step_study(engine, y0, method, reference, rtol):
+    """Each parameter's central-difference step: of the standard step times FD_STEP_SCALES,
+    the one whose derivative at rtol is closest to the reference (an oracle choice, the
+    most favourable to finite differences; its solves are not counted in the ladder)."""
+    standard = B._perturbations(B._gradient_values(engine))
+    runs = []
+    for scale in FD_STEP_SCALES:
+        steps = {k: scale * v for k, v in standard.items()}
+        fd = B.fd_gradient(engine, y0, None, method, rtol, steps)
+        runs.append({"scale": scale, "wall_s": fd["wall_s"], "gradient": fd["gradient"]})
+        errors = B.relative_errors(fd["gradient"], reference)
+        print(
+            f"  step study {method} rtol {rtol:g}, steps x {scale:g}: worst "
+            f"{max(errors.values()):.2e} ({max(errors, key=errors.get)})",
+            flush=True,
+        )
+    best = {}
+    for k in B.GRADIENT_PARAMS:
+        errors = [abs(r["gradient"][k] - reference[k]) for r in runs]
+        errors = [e if np.isfinite(e) else np.inf for e in errors]
+        best[k] = FD_STEP_SCALES[int(np.argmin(errors))]
+    chosen = {k: best[k] * standard[k] for k in B.GRADIENT_PARAMS}
+    return {"method": method, "rtol": rtol, "runs": runs, "scale": best, "steps": chosen}
+
+
+def fd_ladder(engine, y0, method, reference, ladder, steps=None, label="central differences"):
+    """The central-difference ladder of SciPy's `method` up to its first passing rtol
+    (steps: {parameter: step}; None: the standard ones)."""
     rows = []
     for rtol in ladder:
-        fd = B.fd_gradient(engine, y0, None, method, rtol)
+        fd = B.fd_gradient(engine, y0, None, method, rtol, steps)
         error = max_relative_error(fd["gradient"], reference)
         row = {
-            "method": f"SciPy {method} central differences",
+            "method": f"SciPy {method} {label}",
             "rtol": rtol,
             "finite": bool(np.all(np.isfinite(list(fd["gradient"].values())))),
             "max_relative_error": error,
@@ -132,6 +165,7 @@ def fd_ladder(engine, y0, method, reference, ladder):
             "passes": bool(error <= GRADIENT_ACCURACY and not fd["any_failed"]),
             "wall_s": fd["wall_s"],
             "solves": fd["solves"],
+            "fd_steps": fd["fd_steps"],
             "any_failed": fd["any_failed"],
             "gradient": fd["gradient"],
         }
@@ -156,6 +190,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ad-solvers", default=",".join(AD_SOLVERS))
     parser.add_argument("--fd-methods", default=",".join(FD_METHODS))
+    parser.add_argument(
+        "--fd-step-study",
+        default=FD_METHODS[0],
+        help="SciPy method whose central differences, with per-parameter steps from a study "
+        f"at rtol {FD_LADDER[-1]:g}, climb the ladder too ('' for none)",
+    )
     parser.add_argument("--json", default="benchmarks/results/gradient_ladder.json")
     args = parser.parse_args()
     enable_compilation_cache()
@@ -189,6 +229,13 @@ def main() -> None:
         )
     for method in filter(None, args.fd_methods.split(",")):  # --fd-methods "": none
         ladders[f"SciPy {method}"] = fd_ladder(engine, y0, method, reference, FD_LADDER)
+    study = None
+    if args.fd_step_study:
+        method = args.fd_step_study
+        study = fd_step_study(engine, y0, method, reference, FD_LADDER[-1])
+        ladders[f"SciPy {method}, studied steps"] = fd_ladder(
+            engine, y0, method, reference, FD_LADDER, study["steps"], "CD, studied steps"
+        )
 
     chosen = {k: next((r for r in rows if r["passes"]), None) for k, rows in ladders.items()}
     fd = [r for k, r in chosen.items() if k.startswith("SciPy") and r is not None]
@@ -218,6 +265,7 @@ def main() -> None:
         "reference": {"solver": ref_solver, "rtol": ref_rtol, "gradient": reference},
         "reference_checks (max relative error of the other solver at the same rtol)": checks,
         "ladders": ladders,
+        "fd_step_study": study,
         "chosen": chosen,
         "summary": summary,
         "script_wall_s": time.perf_counter() - t_script,

@@ -160,7 +160,7 @@ def jaxengine_solve(engine, y0, rtol, span, max_steps, solver="rodas4"):
         rtol,
         span,
         max_steps,
-        diffrax.RecursiveCheckpointAdjoint(),
+        S.reverse_adjoint(S.Numerics(max_steps=max_steps)),
         solver,
     )
     ok = (code == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(y1))
@@ -385,16 +385,17 @@ def ad_gradient(engine, y0, rtol, span, solver, warm=True) -> dict:
     }
 
 
-def fd_gradient(engine, y0, span, method, scipy_rtol) -> dict:
+def fd_gradient(engine, y0, span, method, scipy_rtol, steps=None) -> dict:
     """Central differences with SciPy: two solves a parameter, one compiled field and
-    Jacobian for all perturbed engines."""
+    Jacobian for all perturbed engines. steps: {parameter: step, SI} (None: the standard
+    `_perturbations`)."""
     values = _gradient_values(engine)
     y0_np = np.asarray(y0)
     (fun, jac), _ = scipy_functions_of(engine)
     phi0 = float(S.cycle_start(engine))
     fun(phi0, y0_np), jac(phi0, y0_np)  # warm-up (compile)
     length = S.CYCLE if span is None else span
-    steps = _perturbations(values)
+    steps = _perturbations(values) if steps is None else steps
     g_fd, fd_solves, fd_failed = {}, [], False
     t0 = time.perf_counter()
     for name in GRADIENT_PARAMS:

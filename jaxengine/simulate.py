@@ -49,6 +49,8 @@ class Numerics(eqx.Module):
             runs at rtol and atol times this (floored at 1e-12), with max_steps times
             `TANGENT_STEP_FACTOR`; None: the solver's `periodic.TANGENT_TOL_RATIO`, 1e-2
             for Rodas4 and Kvaerno5, 1 for ROS34PW2 (`periodic`: why).
+        checkpoints: solver states a reverse-mode derivative of a transient cycle keeps
+            (`reverse_adjoint`).
     """
 
     rtol: float = eqx.field(static=True, default=1e-6)
@@ -61,6 +63,7 @@ class Numerics(eqx.Module):
     solver: str = eqx.field(static=True, default="rodas4")
     jacobian_age: int = eqx.field(static=True, default=1)
     tangent_tol_ratio: float | None = eqx.field(static=True, default=None)
+    checkpoints: int = eqx.field(static=True, default=4096)
 
 
 class Layout(eqx.Module):
@@ -285,14 +288,29 @@ def reset_energies(layout: Layout, y):
     return layout.join(jnp.zeros_like(t), q_rest, qd, extras, jnp.zeros_like(e))
 
 
-_REVERSE = diffrax.RecursiveCheckpointAdjoint()
+def reverse_adjoint(numerics: Numerics) -> diffrax.RecursiveCheckpointAdjoint:
+    """How reverse mode (`jax.grad`) goes back through a cycle's solve: diffrax's
+    checkpointed loop with `numerics.checkpoints` (at most max_steps) stored solver states.
+
+    Going back, each step is recomputed from the nearest stored state before it; with a
+    state stored for every step of the cycle that is one recomputation per step, with
+    fewer some steps are recomputed more than once. diffrax's default, ~sqrt(2 max_steps)
+    (199 at 20 000 steps), made the 855-step gradient of the coupled E6 cycle at rtol
+    3e-6 (ROS34PW2) 3.95 s against 2.83 s with 4096 (docs/performance.md, "Checkpoints");
+    a stored state is the solver's carry, ~0.3 kB for the rigid coupled E6, so 4096 cost
+    ~1 MB per cycle (per design under vmap).
+    """
+    return diffrax.RecursiveCheckpointAdjoint(
+        checkpoints=min(numerics.checkpoints, numerics.max_steps)
+    )
 
 
 @eqx.filter_jit
 def _transient_cycle(engine, mechanism, drive, numerics, y0):
     """One cycle from y0 (saving the output grid). Returns (grid + final states, code, steps)."""
     model, layout = setup(engine, mechanism, drive)
-    sol = integrate_cycle(engine, model, layout, numerics, y0, save_grid=True, adjoint=_REVERSE)
+    adjoint = reverse_adjoint(numerics)
+    sol = integrate_cycle(engine, model, layout, numerics, y0, save_grid=True, adjoint=adjoint)
     return sol.ys, sol.result, sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
 
 
@@ -344,6 +362,7 @@ def simulate(
     warmup_cycles: int = 1,
     solver: str = "rodas4",
     jacobian_age: int = 1,
+    checkpoints: int = 4096,
     progress=None,
     throw: bool = True,
 ) -> Result:
@@ -382,6 +401,9 @@ def simulate(
             (ESDIRK + Newton).
         jacobian_age: ros34pw2 only: accepted steps one Jacobian serves (1: a fresh
             one every step; more saves Jacobians in unbatched runs, costs steps).
+        checkpoints: transient cycles: solver states a reverse-mode gradient (`jax.grad`)
+            stores per cycle (`reverse_adjoint`); steps beyond it are recomputed more than
+            once. More costs memory (~0.3 kB each for the rigid coupled model).
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
@@ -409,6 +431,8 @@ def simulate(
         raise ValueError(f"solver={solver!r}: allowed {SOLVERS}")
     if not (isinstance(jacobian_age, int) and jacobian_age >= 1):
         raise ValueError(f"jacobian_age={jacobian_age!r}: allowed integers >= 1")
+    if not (isinstance(checkpoints, int) and checkpoints >= 1):
+        raise ValueError(f"checkpoints={checkpoints!r}: allowed integers >= 1")
     if jacobian_age != 1 and solver != "ros34pw2":
         raise ValueError(
             f"jacobian_age={jacobian_age}: only solver='ros34pw2' keeps a Jacobian; "
@@ -424,6 +448,7 @@ def simulate(
         warmup_cycles=warmup_cycles,
         solver=solver,
         jacobian_age=jacobian_age,
+        checkpoints=checkpoints,
     )
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")

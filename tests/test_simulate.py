@@ -235,6 +235,27 @@ def test_bad_jacobian_age_is_rejected(engine, foundation):
         je.simulate(engine, jacobian_age=2, **foundation)
 
 
+def test_bad_checkpoints_are_rejected(engine, foundation):
+    with pytest.raises(ValueError, match="checkpoints=0: allowed integers >= 1"):
+        je.simulate(engine, cycles=1, checkpoints=0, **foundation)
+
+
+def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
+    """jax.grad through a transient cycle (120 + 20 steps at rtol 1e-6): with 8 stored states
+    most steps are recomputed several times, with the default each once; same gradient."""
+    settings = {**foundation, "rtol": 1e-6, "atol": 1e-6, "cycles": 1}
+
+    def mean_speed(x, checkpoints):
+        e = je.with_params(engine, compression_ratio=x)
+        result = je.simulate(e, checkpoints=checkpoints, **settings)
+        return jnp.mean(result.channels["speed"])
+
+    few = jax.grad(mean_speed)(8.5, 8)
+    default = jax.grad(mean_speed)(8.5, 4096)
+    assert np.isfinite(float(default)) and abs(float(default)) > 0.0
+    np.testing.assert_allclose(float(few), float(default), rtol=1e-9)
+
+
 def test_unknown_solver_is_rejected(engine, foundation):
     with pytest.raises(ValueError, match="solver='euler': allowed"):
         je.simulate(engine, solver="euler", **{**foundation})
