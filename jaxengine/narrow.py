@@ -15,6 +15,8 @@ batched) and d x_live those tangents. The value is the block's; the derivative i
 same linear map evaluated in another order (equal to rounding). With more than
 `max_directions` live scalars, or outside `narrowed()`, the block is differentiated as
 usual: reverse mode (the adjoints' stages) must not pay for J_live in its forward pass.
+Forward-mode passes enter `narrowed()`: `rodas.linearise` (the solvers' Jacobian) and the
+periodic orbit's tangent pass (`periodic._orbit_fwd`, n_z + n_p tangents in every stage).
 
 `narrowed()` is read when a function is traced, not when it runs: it only selects how a
 derivative is computed, never what it is, so a program traced either way is correct.

@@ -68,6 +68,7 @@ from jax.custom_derivatives import (
     custom_vjp_primal_tree_values,
 )
 
+from .narrow import narrowed
 from .params import Engine
 from .simulate import Numerics, initial_state, integrate_cycle, setup
 
@@ -213,9 +214,12 @@ def _orbit_fwd(engine, mechanism, drive, numerics):
     p = jnp.concatenate([jnp.ravel(leaves[i]) for i in active] + [jnp.zeros(0)])
     n_z = orbit.z.shape[0]
     basis = jnp.eye(n_z + p.shape[0], dtype=orbit.z.dtype)
-    ys_d, f_d = jax.vmap(
-        lambda v: jax.jvp(saved_and_residual, (orbit.z, p), (v[:n_z], v[n_z:]))[1]
-    )(basis)
+    # Forward mode only: the narrow blocks (the skirt law) take their n_z + n_p tangents
+    # through their few live inputs' Jacobian (narrow.py), in every stage.
+    with narrowed():
+        ys_d, f_d = jax.vmap(
+            lambda v: jax.jvp(saved_and_residual, (orbit.z, p), (v[:n_z], v[n_z:]))[1]
+        )(basis)
     zero_engine = jax.tree.map(jnp.zeros_like, engine)
     saved = _Tangents(orbit.z, ys_d[:n_z], f_d[:n_z], ys_d[n_z:], f_d[n_z:], zero_engine, active)
     return orbit, saved
