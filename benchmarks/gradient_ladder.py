@@ -59,7 +59,7 @@ import scipy_baseline as B  # noqa: E402  (the shared cycle, start state and Sci
 S = B.S
 GRADIENT_ACCURACY = 1e-3
 AD_SOLVERS = ("ros34pw2", "rodas4")
-AD_LADDER = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6)
+AD_LADDER = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6, 3e-7, 1e-7)
 FD_METHODS = ("LSODA", "BDF")
 FD_LADDER = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 FD_STEP_SCALES = (1.0, 0.1, 0.01)  # the step study's candidates, times the standard steps
@@ -191,6 +191,9 @@ def main() -> None:
     parser.add_argument("--ad-solvers", default=",".join(AD_SOLVERS))
     parser.add_argument("--fd-methods", default=",".join(FD_METHODS))
     parser.add_argument(
+        "--ad-ladder", default=None, help="comma-separated rtols (default: AD_LADDER)"
+    )
+    parser.add_argument(
         "--fd-step-study",
         default=FD_METHODS[0],
         help="SciPy method whose central differences, with per-parameter steps from a study "
@@ -208,7 +211,10 @@ def main() -> None:
     values = B._gradient_values(engine)
 
     ref_solver, ref_rtol = REFERENCE
-    solvers = args.ad_solvers.split(",")
+    solvers = [s for s in args.ad_solvers.split(",") if s]
+    ad_ladder_rtols = (
+        AD_LADDER if args.ad_ladder is None else tuple(map(float, args.ad_ladder.split(",")))
+    )
     programs = {s: compiled_programs(engine, y0, s) for s in {ref_solver, *solvers}}
     ref_gradient = programs[ref_solver][1]
     reference = {
@@ -225,7 +231,7 @@ def main() -> None:
     ladders = {}
     for solver in solvers:
         ladders[f"jaxengine {solver}"] = ad_ladder(
-            engine, programs[solver], solver, reference, AD_LADDER
+            engine, programs[solver], solver, reference, ad_ladder_rtols
         )
     for method in filter(None, args.fd_methods.split(",")):  # --fd-methods "": none
         ladders[f"SciPy {method}"] = fd_ladder(engine, y0, method, reference, FD_LADDER)
