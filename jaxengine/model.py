@@ -22,9 +22,10 @@ SKIRT_SIDES = (1.0, -1.0)  # thrust (+x), anti-thrust: the order of the skirt re
 # Simpson segments of the skirt law in the vector field. On the states of a coupled E6
 # cycle the law converges to first order (the pressure clip at ambient is a step on the
 # grid's scale); against 8192 segments, 32 give friction within 2.9e-5 and lateral force
-# within 3.8e-7 of their peaks (64: 1.5e-5, 1.9e-7) and the cycle's total friction loss
-# within 5e-7 (docs/performance.md, "The skirt grid"). A Rodas4 cycle at rtol 1e-2 takes
-# 0.053 s with 32, 0.076 s with 64.
+# within 1.6e-6 of their peaks (64: 1.5e-5, 7.9e-7) and the cycle's total friction loss
+# within 5e-7 (docs/performance.md, "The skirt grid and the reverse pass's checkpoints";
+# benchmarks/skirt_grid.py). A Rodas4 cycle at rtol 1e-2 takes 0.053 s with 32, 0.076 s
+# with 64.
 SKIRT_GRID = 32
 
 

@@ -296,7 +296,8 @@ def reverse_adjoint(numerics: Numerics) -> diffrax.RecursiveCheckpointAdjoint:
     state stored for every step of the cycle that is one recomputation per step, with
     fewer some steps are recomputed more than once. diffrax's default, ~sqrt(2 max_steps)
     (199 at 20 000 steps), made the 855-step gradient of the coupled E6 cycle at rtol
-    3e-6 (ROS34PW2) 3.95 s against 2.83 s with 4096 (docs/performance.md, "Checkpoints");
+    3e-6 (ROS34PW2) 3.95 s against 2.83 s with 4096 (docs/performance.md, "The skirt
+    grid and the reverse pass's checkpoints");
     a stored state is the solver's carry, ~0.3 kB for the rigid coupled E6, so 4096 cost
     ~1 MB per cycle (per design under vmap).
     """
