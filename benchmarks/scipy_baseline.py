@@ -78,6 +78,7 @@ NOT_FRICTION = ("gas", "load", "film_normal")
 ACCURACY = 1e-3  # relative error on the total friction that counts as "equal accuracy"
 START_RTOL = 1e-7  # the transient cycle that makes the common start state
 LADDER_MAX_STEPS = 20_000  # jaxengine's default (simulate's max_steps)
+GRADIENT_CHECKPOINTS = 4096  # reverse mode's stored states (simulate.reverse_adjoint)
 REFERENCE_MAX_STEPS = 200_000
 FD_RELATIVE_STEP = 1e-2
 FD_ZERO_STEP = 10e-6  # m, for a parameter at zero (the crank offset)
@@ -160,7 +161,7 @@ def jaxengine_solve(engine, y0, rtol, span, max_steps, solver="rodas4"):
         rtol,
         span,
         max_steps,
-        S.reverse_adjoint(S.Numerics(max_steps=max_steps)),
+        S.reverse_adjoint(S.Numerics(max_steps=max_steps, checkpoints=GRADIENT_CHECKPOINTS)),
         solver,
     )
     ok = (code == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(y1))

@@ -50,7 +50,7 @@ class Numerics(eqx.Module):
             `TANGENT_STEP_FACTOR`; None: the solver's `periodic.TANGENT_TOL_RATIO`, 1e-2
             for Rodas4 and Kvaerno5, 1 for ROS34PW2 (`periodic`: why).
         checkpoints: solver states a reverse-mode derivative of a transient cycle keeps
-            (`reverse_adjoint`).
+            (`reverse_adjoint`; None: diffrax's default).
     """
 
     rtol: float = eqx.field(static=True, default=1e-6)
@@ -63,7 +63,7 @@ class Numerics(eqx.Module):
     solver: str = eqx.field(static=True, default="rodas4")
     jacobian_age: int = eqx.field(static=True, default=1)
     tangent_tol_ratio: float | None = eqx.field(static=True, default=None)
-    checkpoints: int = eqx.field(static=True, default=4096)
+    checkpoints: int | None = eqx.field(static=True, default=None)
 
 
 class Layout(eqx.Module):
@@ -290,17 +290,21 @@ def reset_energies(layout: Layout, y):
 
 def reverse_adjoint(numerics: Numerics) -> diffrax.RecursiveCheckpointAdjoint:
     """How reverse mode (`jax.grad`) goes back through a cycle's solve: diffrax's
-    checkpointed loop with `numerics.checkpoints` (at most max_steps) stored solver states.
+    checkpointed loop with `numerics.checkpoints` (at most max_steps) stored solver states,
+    None: diffrax's default, ~sqrt(2 max_steps) (199 at 20 000 steps).
 
     Going back, each step is recomputed from the nearest stored state before it; with a
     state stored for every step of the cycle that is one recomputation per step, with
-    fewer some steps are recomputed more than once. diffrax's default, ~sqrt(2 max_steps)
-    (199 at 20 000 steps), made the 855-step gradient of the coupled E6 cycle at rtol
-    3e-6 (ROS34PW2) 3.95 s against 2.83 s with 4096 (docs/performance.md, "The skirt
-    grid and the reverse pass's checkpoints");
-    a stored state is the solver's carry, ~0.3 kB for the rigid coupled E6, so 4096 cost
-    ~1 MB per cycle (per design under vmap).
+    fewer some steps are recomputed more than once. With 4096 the 855-step gradient of
+    the coupled E6 cycle at rtol 3e-6 (ROS34PW2) took 2.83 s against 3.95 s with the
+    default (docs/performance.md, "The skirt grid and the reverse pass's checkpoints"); a
+    stored state is the solver's carry, ~0.3 kB for the rigid coupled E6. It is not the
+    default: with 4096, two ring-only gradients at rtol 1e-8 and 1e-10 (more steps than
+    that) moved by 2e-3 and 1.5e-2 (tests/test_rod_flex.py, tests/test_optim.py), not
+    explained yet.
     """
+    if numerics.checkpoints is None:
+        return diffrax.RecursiveCheckpointAdjoint()
     return diffrax.RecursiveCheckpointAdjoint(
         checkpoints=min(numerics.checkpoints, numerics.max_steps)
     )
@@ -363,7 +367,7 @@ def simulate(
     warmup_cycles: int = 1,
     solver: str = "rodas4",
     jacobian_age: int = 1,
-    checkpoints: int = 4096,
+    checkpoints: int | None = None,
     progress=None,
     throw: bool = True,
 ) -> Result:
@@ -403,8 +407,9 @@ def simulate(
         jacobian_age: ros34pw2 only: accepted steps one Jacobian serves (1: a fresh
             one every step; more saves Jacobians in unbatched runs, costs steps).
         checkpoints: transient cycles: solver states a reverse-mode gradient (`jax.grad`)
-            stores per cycle (`reverse_adjoint`); steps beyond it are recomputed more than
-            once. More costs memory (~0.3 kB each for the rigid coupled model).
+            stores per cycle (`reverse_adjoint`; None: diffrax's default, 199); steps
+            beyond it are recomputed more than once. More costs memory (~0.3 kB each for
+            the rigid coupled model).
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
@@ -432,8 +437,8 @@ def simulate(
         raise ValueError(f"solver={solver!r}: allowed {SOLVERS}")
     if not (isinstance(jacobian_age, int) and jacobian_age >= 1):
         raise ValueError(f"jacobian_age={jacobian_age!r}: allowed integers >= 1")
-    if not (isinstance(checkpoints, int) and checkpoints >= 1):
-        raise ValueError(f"checkpoints={checkpoints!r}: allowed integers >= 1")
+    if checkpoints is not None and not (isinstance(checkpoints, int) and checkpoints >= 1):
+        raise ValueError(f"checkpoints={checkpoints!r}: allowed None or integers >= 1")
     if jacobian_age != 1 and solver != "ros34pw2":
         raise ValueError(
             f"jacobian_age={jacobian_age}: only solver='ros34pw2' keeps a Jacobian; "

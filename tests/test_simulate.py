@@ -236,13 +236,14 @@ def test_bad_jacobian_age_is_rejected(engine, foundation):
 
 
 def test_bad_checkpoints_are_rejected(engine, foundation):
-    with pytest.raises(ValueError, match="checkpoints=0: allowed integers >= 1"):
+    with pytest.raises(ValueError, match="checkpoints=0: allowed None or integers >= 1"):
         je.simulate(engine, cycles=1, checkpoints=0, **foundation)
 
 
 def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
     """jax.grad through a transient cycle (120 + 20 steps at rtol 1e-6): with 8 stored states
-    most steps are recomputed several times, with the default each once; same gradient."""
+    most steps are recomputed several times, with the default (199) each once; same
+    gradient."""
     settings = {**foundation, "rtol": 1e-6, "atol": 1e-6, "cycles": 1}
 
     def mean_speed(x, checkpoints):
@@ -251,7 +252,7 @@ def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
         return jnp.mean(result.channels["speed"])
 
     few = jax.grad(mean_speed)(8.5, 8)
-    default = jax.grad(mean_speed)(8.5, 4096)
+    default = jax.grad(mean_speed)(8.5, None)
     assert np.isfinite(float(default)) and abs(float(default)) > 0.0
     np.testing.assert_allclose(float(few), float(default), rtol=1e-9)
 
