@@ -29,7 +29,7 @@ from scipy_baseline import DRIVE, MECHANISM, S, start_state
 
 import jaxengine as je
 from jaxengine import tribology
-from jaxengine.model import SKIRT_GRID
+from jaxengine.model import _skirt_both_sides as skirt_both_sides
 from jaxengine.model import _viscosity as lubricant_viscosity
 from jaxengine.rodas import linearise
 from jaxengine.rosw import Ros34PW2
@@ -68,7 +68,6 @@ def law_pieces(engine, phi0) -> dict:
     pushes across its grid) and its Jacobian with respect to its 5 inputs."""
     ring, lub = engine.ring, engine.lubricant
     eta = float(lubricant_viscosity(engine, lub.liner_temperature))
-    sides = jnp.array([1.0, -1.0])
     inputs = jnp.array([5.0, 1e-5, 1e-4, 1e-3, 1e-2])  # U m/s, x m, tilt, x' m/s, tilt' 1/s
     directions = jnp.eye(16)[:, :5] + 0.1
 
@@ -78,14 +77,9 @@ def law_pieces(engine, phi0) -> dict:
             eta, 5.0, film, 2e6, ring, engine.surfaces, engine.geometry.bore, 1e5
         )[0]
 
-    def skirt(x):
-        def one(side):
-            r = tribology.skirt_side(
-                side, eta, *x, engine.skirt, engine.surfaces, n_grid=SKIRT_GRID
-            )
-            return jnp.stack([r.force_x, r.moment, r.friction])
-
-        return jax.vmap(one)(sides)
+    def skirt(x):  # the vector field's two-sided block (plain derivatives outside narrowed())
+        r = skirt_both_sides(eta, *x, engine.skirt, engine.surfaces)
+        return jnp.stack([r.force_x, r.moment, r.friction])
 
     def skirt_value(t, y):
         return skirt(inputs * (1.0 + 1e-6 * (t - phi0)))
