@@ -19,10 +19,14 @@ ys = G(z*, p) the saved states of the kept cycle, a cotangent (zbar, ysbar) pull
 
 written as a `custom_vjp`, so `jax.grad` of any cycle quantity is the gradient of the
 *periodic* state, not of a truncated transient. F_z, G_z, F_p and G_p all come from one
-forward-mode pass through the kept cycle (`diffrax.ForwardMode`): one tangent per
-component of z and one per scalar of each engine parameter being differentiated (the
-custom_vjp's `symbolic_zeros` tells which), so a gradient with respect to k parameters
-costs n_z + k tangents and no reverse pass through the solver.
+forward pass through the kept cycle that carries tangents: one per component of z and
+one per scalar of each engine parameter being differentiated (the custom_vjp's
+`symbolic_zeros` tells which), so a gradient with respect to k parameters costs n_z + k
+tangents and no reverse pass through the solver. By default (`Numerics.tangent_pass`
+"sensitivity") that pass is `sensitivity.solve_with_sensitivities`: ROS34PW2 steps that
+differentiate only their stages, whatever solver found the orbit; "forward_mode" is
+`jax.jvp` through the primal solver (`diffrax.ForwardMode`), the scheme described below
+for Rodas4. Measured in docs/performance.md ("Forward sensitivities").
 
 The tangent pass runs at a tolerance 100x tighter than the primal cycle
 (`Numerics.tangent_tol_ratio`, with more steps allowed): the step controller watches the
@@ -70,7 +74,16 @@ from jax.custom_derivatives import (
 
 from .narrow import narrowed
 from .params import Engine
-from .simulate import Numerics, initial_state, integrate_cycle, setup
+from .sensitivity import solve_with_sensitivities
+from .simulate import (
+    CYCLE,
+    Numerics,
+    cycle_start,
+    initial_state,
+    integrate_cycle,
+    setup,
+    vector_field,
+)
 
 _MAX_STEP_RATIO = 10.0  # largest Broyden step, in fixed-point steps (RMS)
 
@@ -154,10 +167,12 @@ TANGENT_TOL_RATIO = {"rodas4": 1e-2, "kvaerno5": 1e-2, "ros34pw2": 1.0}
 
 def tangent_numerics(numerics: Numerics) -> Numerics:
     """The solver settings of the tangent pass: tolerances times `tangent_tol_ratio`
-    (None: the solver's `TANGENT_TOL_RATIO`)."""
+    (None: `TANGENT_TOL_RATIO` of the solver that takes the tangents, ROS34PW2 for the
+    "sensitivity" pass)."""
     ratio = numerics.tangent_tol_ratio
     if ratio is None:
-        ratio = TANGENT_TOL_RATIO[numerics.solver]
+        sensitivity = numerics.tangent_pass == "sensitivity"
+        ratio = TANGENT_TOL_RATIO["ros34pw2" if sensitivity else numerics.solver]
     return dataclasses.replace(
         numerics,
         rtol=max(numerics.rtol * ratio, 1e-12),
@@ -204,25 +219,68 @@ def _orbit_fwd(engine, mechanism, drive, numerics):
     orbit = _broyden(engine, mechanism, drive, numerics)
 
     tight = tangent_numerics(numerics)
-
-    def saved_and_residual(z, p):
-        e = _spliced(leaves, treedef, active, p)  # the differentiated leaves from p
-        model, layout = setup(e, mechanism, drive)
-        ys, f, _ = _cycle(z, e, model, layout, tight, diffrax.ForwardMode())
-        return ys, f
-
     p = jnp.concatenate([jnp.ravel(leaves[i]) for i in active] + [jnp.zeros(0)])
     n_z = orbit.z.shape[0]
     basis = jnp.eye(n_z + p.shape[0], dtype=orbit.z.dtype)
-    # Forward mode only: the narrow blocks (the skirt law) take their n_z + n_p tangents
-    # through their few live inputs' Jacobian (narrow.py), in every stage.
-    with narrowed():
-        ys_d, f_d = jax.vmap(
-            lambda v: jax.jvp(saved_and_residual, (orbit.z, p), (v[:n_z], v[n_z:]))[1]
-        )(basis)
+    if numerics.tangent_pass == "sensitivity":
+        ys_d, f_d = _sensitivities(leaves, treedef, active, mechanism, drive, tight, orbit.z, p)
+    else:
+
+        def saved_and_residual(z, p):
+            e = _spliced(leaves, treedef, active, p)  # the differentiated leaves from p
+            model, layout = setup(e, mechanism, drive)
+            ys, f, _ = _cycle(z, e, model, layout, tight, diffrax.ForwardMode())
+            return ys, f
+
+        # Forward mode only: the narrow blocks (the skirt law) take their n_z + n_p tangents
+        # through their few live inputs' Jacobian (narrow.py), in every stage.
+        with narrowed():
+            ys_d, f_d = jax.vmap(
+                lambda v: jax.jvp(saved_and_residual, (orbit.z, p), (v[:n_z], v[n_z:]))[1]
+            )(basis)
     zero_engine = jax.tree.map(jnp.zeros_like, engine)
     saved = _Tangents(orbit.z, ys_d[:n_z], f_d[:n_z], ys_d[n_z:], f_d[n_z:], zero_engine, active)
     return orbit, saved
+
+
+def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p):
+    """(d ys / d v, d F / d v) along v, the basis of (z, p) (z first), by
+    `sensitivity.solve_with_sensitivities`: ROS34PW2 steps carrying the tangents, the
+    cycle's crank angle counted from its start (which moves with the TDC). NaN where the
+    pass fails (a gradient must not come out finite and wrong)."""
+    n_z = z.shape[0]
+    basis = jnp.eye(n_z + p.shape[0], dtype=z.dtype)
+
+    def build(inputs):
+        z, p = inputs
+        e = _spliced(leaves, treedef, active, p)
+        model, layout = setup(e, mechanism, drive)
+        y0 = layout.with_periodic_part(initial_state(e, layout), z)
+        return y0, ((e, model, layout), cycle_start(e))
+
+    def field(t, y, args):
+        field_args, phi0 = args
+        return vector_field(phi0 + t, y, field_args)
+
+    layout = jax.eval_shape(
+        lambda: setup(_spliced(leaves, treedef, active, p), mechanism, drive)[1]
+    )
+    save_ts = CYCLE * jnp.arange(numerics.n_save) / numerics.n_save
+    _, dys, sol = solve_with_sensitivities(
+        field,
+        build,
+        (z, p),
+        (basis[:, :n_z], basis[:, n_z:]),
+        span=CYCLE,
+        save_ts=save_ts,
+        rtol=numerics.rtol,
+        atol=numerics.atol,
+        max_steps=numerics.max_steps,
+        active=tuple(range(1 + layout.n_periodic)),
+    )
+    d_f = jax.vmap(layout.periodic_part)(dys[:, -1]) - basis[:, :n_z]
+    ok = sol.result == diffrax.RESULTS.successful
+    return jnp.where(ok, dys, jnp.nan), jnp.where(ok, d_f, jnp.nan)
 
 
 def _dense(cotangent, like):

@@ -51,6 +51,10 @@ class Numerics(eqx.Module):
             for Rodas4 and Kvaerno5, 1 for ROS34PW2 (`periodic`: why).
         checkpoints: solver states a reverse-mode derivative of a transient cycle keeps
             (`reverse_adjoint`; None: diffrax's default).
+        tangent_pass: how the periodic gradient's tangents of the kept cycle are
+            computed: "sensitivity" (default: `jaxengine.sensitivity`, ROS34PW2 steps
+            carrying the tangents beside the state, whatever the primal solver) or
+            "forward_mode" (`jax.jvp` through the primal solver, `diffrax.ForwardMode`).
     """
 
     rtol: float = eqx.field(static=True, default=1e-6)
@@ -64,6 +68,7 @@ class Numerics(eqx.Module):
     jacobian_age: int = eqx.field(static=True, default=1)
     tangent_tol_ratio: float | None = eqx.field(static=True, default=None)
     checkpoints: int | None = eqx.field(static=True, default=None)
+    tangent_pass: str = eqx.field(static=True, default="sensitivity")
 
 
 class Layout(eqx.Module):
@@ -222,6 +227,7 @@ def vector_field(phi, y, args):
 
 
 SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
+TANGENT_PASSES = ("sensitivity", "forward_mode")
 
 
 def _solver(name: str, layout: Layout, jacobian_age: int = 1):
@@ -368,6 +374,7 @@ def simulate(
     solver: str = "rodas4",
     jacobian_age: int = 1,
     checkpoints: int | None = None,
+    tangent_pass: str = "sensitivity",
     progress=None,
     throw: bool = True,
 ) -> Result:
@@ -410,6 +417,11 @@ def simulate(
             stores per cycle (`reverse_adjoint`; None: diffrax's default, 199); steps
             beyond it are recomputed more than once. More costs memory (~0.3 kB each for
             the rigid coupled model).
+        tangent_pass: periodic runs: how `jax.grad` gets the kept cycle's tangents:
+            "sensitivity" (ROS34PW2 steps carrying them beside the state, at the
+            primal tolerance, whatever the solver; `jaxengine.sensitivity`) or
+            "forward_mode" (`jax.jvp` through the primal solver; Rodas4 and Kvaerno5 at
+            1e-2 of the tolerance). docs/performance.md compares them.
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
@@ -439,6 +451,8 @@ def simulate(
         raise ValueError(f"jacobian_age={jacobian_age!r}: allowed integers >= 1")
     if checkpoints is not None and not (isinstance(checkpoints, int) and checkpoints >= 1):
         raise ValueError(f"checkpoints={checkpoints!r}: allowed None or integers >= 1")
+    if tangent_pass not in TANGENT_PASSES:
+        raise ValueError(f"tangent_pass={tangent_pass!r}: allowed {TANGENT_PASSES}")
     if jacobian_age != 1 and solver != "ros34pw2":
         raise ValueError(
             f"jacobian_age={jacobian_age}: only solver='ros34pw2' keeps a Jacobian; "
@@ -455,6 +469,7 @@ def simulate(
         solver=solver,
         jacobian_age=jacobian_age,
         checkpoints=checkpoints,
+        tangent_pass=tangent_pass,
     )
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")

@@ -240,6 +240,29 @@ def test_bad_checkpoints_are_rejected(engine, foundation):
         je.simulate(engine, cycles=1, checkpoints=0, **foundation)
 
 
+def test_bad_tangent_pass_is_rejected(engine, foundation):
+    with pytest.raises(ValueError, match="tangent_pass='reverse': allowed"):
+        je.simulate(engine, tangent_pass="reverse", **foundation)
+
+
+def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
+    """The periodic orbit's gradient with its tangents carried by `jaxengine.sensitivity`
+    (the default) and by `jax.jvp` through ROS34PW2 itself: the same derivative of the same
+    method, on step sequences that differ only by rounding (the sensitivity pass counts
+    the crank angle from the cycle's start)."""
+    settings = {**foundation, "solver": "ros34pw2", "rtol": 1e-7, "atol": 1e-7}
+
+    def mean_speed(x, tangent_pass):
+        e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
+        result = je.simulate(e, tangent_pass=tangent_pass, **settings)
+        return jnp.mean(result.channels["speed"])
+
+    carried = jax.grad(mean_speed)(_GRADIENT_POINT, "sensitivity")
+    through = jax.grad(mean_speed)(_GRADIENT_POINT, "forward_mode")
+    assert np.all(np.isfinite(carried)) and np.all(np.abs(carried) > 0.0)
+    np.testing.assert_allclose(carried, through, rtol=1e-6)
+
+
 def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
     """jax.grad through a transient cycle (120 + 20 steps at rtol 1e-6): with 8 stored states
     most steps are recomputed several times, with the default (199) each once; same

@@ -1,0 +1,214 @@
+"""Forward sensitivities of a solve by ROS34PW2, carried beside the state step by step.
+
+`jax.jvp` or `jax.jacfwd` through `diffrax.diffeqsolve` (`diffrax.ForwardMode`) pushes
+every tangent through all of the solver's machinery: the step-size controller, the
+error norm, the dense output, the loop's bookkeeping. Only the stages need them. This
+solver integrates the pair (y, S), S the (P, n) derivatives of the state along P
+directions of the inputs (the start state and the vector field's arguments), and
+differentiates only the stages of each step:
+
+    (I - h gamma W) dU_i = h gamma df(t_i, z_i; args)[dZ_i, d args] + gamma sum_j c_ij dU_j,
+    dZ_i = S + sum_j a_ij dU_j,   S1 = S + m @ dU,
+
+the derivative of `rosw.Ros34PW2`'s step (module docstring there) with its Jacobian W,
+f_t and the step h held constant, i.e. exactly what reverse or forward mode through
+`Ros34PW2(frozen_jacobian=True)` differentiates (a W-method step of the variational
+equation, consistent to order 3). The step size is chosen on the state alone (the error
+of S is not controlled), as `diffrax.PIDController` does under differentiation: its
+step-size factor is a `stop_gradient`.
+
+The vector field's arguments get their tangents from `args = (field_args,
+args_tangents)`: `args_tangents` is the pytree of field_args' leaves with a leading
+axis of P (a tangent per direction; `None` for leaves along which nothing moves), and the
+term's vector field takes and returns pairs: vf(t, (y, S), (field_args, args_tangents))
+= (f(t, y; field_args), zeros like S); the solver calls it with S and args_tangents
+None (`pair_field` builds one from f(t, y, field_args)).
+The crank angle at which a cycle starts depends on the design (its TDC), so times are
+offsets from the cycle's start; a moving start is an argument like any other.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import ClassVar
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jax.extend import core as jcore
+
+from . import rosw
+from .narrow import narrowed
+from .rodas import linearise, rosenbrock_stages
+
+
+class SensitivityInterpolation(diffrax.AbstractLocalInterpolation):
+    """ROS34PW2's order-3 dense output of the pair (y, S) over one step [t0, t1]."""
+
+    t0: jax.Array
+    t1: jax.Array
+    y0: tuple  # (y, S) at t0
+    q: tuple  # (DENSE @ u, DENSE @ dU): coefficients of theta, theta^2, theta^3
+
+    def _at(self, t):
+        span = self.t1 - self.t0
+        theta = (t - self.t0) / jnp.where(span == 0, 1.0, span)
+        return jax.tree.map(
+            lambda y0, q: y0 + theta * (q[0] + theta * (q[1] + theta * q[2])), self.y0, self.q
+        )
+
+    def evaluate(self, t0, t1=None, left=True):
+        del left
+        if t1 is None:
+            return self._at(t0)
+        return jax.tree.map(lambda a, b: b - a, self._at(t0), self._at(t1))
+
+
+class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
+    """ROS34PW2 on the pair (y, S) (module docstring); y a 1-D array, S (P, y.size).
+
+    Attributes:
+        active: static indices of the state components the vector field depends on
+            (as `rosw.Ros34PW2.active`; None: all).
+    """
+
+    active: tuple[int, ...] | None = eqx.field(static=True, default=None)
+
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar[Callable[..., SensitivityInterpolation]] = SensitivityInterpolation
+
+    def order(self, terms):
+        return 3
+
+    def error_order(self, terms):
+        return 3
+
+    def init(self, terms, t0, t1, y0, args):
+        return None
+
+    def func(self, terms, t0, y0, args):
+        raise NotImplementedError("Ros34PW2Sensitivity chooses no initial step (give dt0)")
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del solver_state, made_jump
+        y, s = y0
+        field_args, args_tangents = args
+        h = t1 - t0
+
+        def field(t, y, a):
+            return terms.vf(t, (y, None), (a, None))[0]
+
+        f0, jac, f_t = linearise(lambda t, y: field(t, y, field_args), t0, y, self.active)
+
+        leaves, treedef = jax.tree.flatten(field_args)
+        live = tuple(i for i, d in enumerate(args_tangents) if d is not None)
+
+        def with_live(values):
+            full = list(leaves)
+            for i, v in zip(live, values, strict=True):
+                full[i] = v
+            return jax.tree.unflatten(treedef, full)
+
+        def stages(y, live_values):
+            a = with_live(live_values)
+            return rosenbrock_stages(
+                lambda t, z: field(t, z, a),
+                t0,
+                y,
+                h,
+                field(t0, y, a),
+                jac,
+                f_t,
+                rosw.GAMMA,
+                rosw.STAGE_ARGUMENT,
+                rosw.COUPLING,
+                rosw.NODES,
+                rosw.D_FT,
+            )
+
+        live_values = tuple(leaves[i] for i in live)
+        live_tangents = tuple(args_tangents[i] for i in live)
+
+        def along(ds, da):
+            return jax.jvp(stages, (y, live_values), (ds, da))
+
+        with narrowed():  # the skirt block takes the P tangents through its few inputs
+            us, dus = jax.vmap(along, out_axes=(None, 0))(s, live_tangents)
+        solution, dense = jnp.asarray(rosw.SOLUTION), jnp.asarray(rosw.DENSE)
+        y1 = y + solution @ us
+        s1 = s + jnp.einsum("i,pin->pn", solution, dus)
+        y_error = (jnp.asarray(rosw.ERROR) @ us, jnp.zeros_like(s))
+        q = (dense @ us, jnp.einsum("mi,pin->mpn", dense, dus))
+        del f0
+        return (y1, s1), y_error, dict(y0=(y, s), q=q), None, diffrax.RESULTS.successful
+
+
+def pair_field(f):
+    """The term's vector field on pairs (module docstring) from f(t, y, field_args)."""
+
+    def vf(t, pair, args):
+        return f(t, pair[0], args[0]), jax.tree.map(jnp.zeros_like, pair[1])
+
+    return vf
+
+
+def state_norm(error) -> jax.Array:
+    """RMS norm of the state's part of a (y, S) error: the controller watches y only."""
+    return optx.rms_norm(error[0])
+
+
+def live_outputs(fn, *args) -> tuple[bool, ...]:
+    """For each leaf of fn(*args), in `jax.tree.leaves` order, whether it is a float array
+    that depends on the arguments: read off fn's jaxpr when traced (static), so that the
+    arguments' tangents skip the leaves that cannot move (the engine's other data)."""
+    closed = jax.make_jaxpr(fn)(*args)
+    moving = set(closed.jaxpr.invars)
+    for eqn in closed.jaxpr.eqns:
+        if any(not isinstance(v, jcore.Literal) and v in moving for v in eqn.invars):
+            moving.update(eqn.outvars)
+    return tuple(
+        not isinstance(v, jcore.Literal)
+        and v in moving
+        and jnp.issubdtype(v.aval.dtype, jnp.inexact)
+        for v in closed.jaxpr.outvars
+    )
+
+
+def solve_with_sensitivities(
+    field, build, inputs, directions, *, span, save_ts, rtol, atol, max_steps, active, dt0=1e-3
+):
+    """Integrate y' = field(t, y, field_args) over [0, span] from build(inputs) = (y0,
+    field_args) with the derivatives of the solution along `directions` (a pytree like
+    inputs with a leading axis of P directions).
+
+    Returns (ys, dys, solution): ys (len(save_ts) + 1, n) the states at save_ts and at
+    span, dys (P, len(save_ts) + 1, n) their derivatives, and the diffrax Solution (for
+    its result and step counts). The step-size controller is the one of
+    `simulate.integrate_cycle` (PI, pcoeff 0.3, icoeff 0.4) on the state alone."""
+    (y0, field_args), (dy0, d_args) = jax.vmap(
+        lambda d: jax.jvp(build, (inputs,), (d,)), out_axes=(None, 0)
+    )(directions)
+    moving = live_outputs(lambda i: build(i)[1], inputs)
+    args_tangents = tuple(
+        d if m else None for d, m in zip(jax.tree.leaves(d_args), moving, strict=True)
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(pair_field(field)),
+        Ros34PW2Sensitivity(active=active),
+        t0=0.0,
+        t1=span,
+        dt0=dt0,
+        y0=(y0, dy0),
+        args=(field_args, args_tangents),
+        saveat=diffrax.SaveAt(ts=save_ts, t1=True),
+        stepsize_controller=diffrax.PIDController(
+            rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4, norm=state_norm
+        ),
+        max_steps=max_steps,
+        adjoint=diffrax.ForwardMode(),
+        throw=False,
+    )
+    ys, dys = sol.ys
+    return ys, jnp.swapaxes(dys, 0, 1), sol
