@@ -8,7 +8,8 @@ Not a timed test: run it by hand, e.g.
 It prints one line per model (foundation; coupled; coupled-elastic-crank, -rod and -both: the
 coupled model with the elastic crankshaft and/or connecting rod of
 `presets.ricardo_e6(elastic_crank=..., elastic_rod=...)`, `--crank-modes` of the crank's
-modes kept; `--solver` picks the ODE solver): the first call (compile + run) and then the
+modes kept; `--solver` picks the ODE solver, `--tangent-pass` how the periodic gradient's
+tangents are taken): the first call (compile + run) and then the
 mean wall time of the cycles that follow, with the accepted and rejected steps of the kept
 cycle and the energy terms; with --periodic the periodic orbit (first call and a second, warm call) and
 its shooting iterations; with --gradient `jax.grad` of the periodic total friction with
@@ -32,7 +33,7 @@ import jax
 
 import jaxengine as je
 from jaxengine._cache import enable_compilation_cache
-from jaxengine.simulate import SOLVERS
+from jaxengine.simulate import SOLVERS, TANGENT_PASSES
 
 _COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 MODELS = {
@@ -111,9 +112,11 @@ def run(
     with_gradient=False,
     crank_modes: int | None = None,
     solver: str = "rodas4",
+    tangent_pass: str = "sensitivity",
 ) -> dict:
     engine = engine_for(model, crank_modes)
     options = dict(MODELS[model], rtol=rtol, atol=rtol, solver=solver, throw=False)
+    options["tangent_pass"] = tangent_pass
     t0 = time.perf_counter()
     first = je.simulate(engine, cycles=1, **options)
     jax.block_until_ready(first.losses)
@@ -128,6 +131,7 @@ def run(
         "rod_coordinates": 1 + engine.connecting_rod.modes if engine.connecting_rod else 0,
         "rtol": rtol,
         "solver": solver,
+        "tangent_pass": tangent_pass,
         "first_call_s (compile + 1 cycle)": round(first_s, 2),
         "wall_s_per_cycle": round(per_cycle, 3),
         "accepted_steps_last_cycle": int(result.stats["accepted_steps"]),
@@ -150,6 +154,7 @@ def main() -> None:
     parser.add_argument("--periodic", action="store_true", help="also time the periodic orbit")
     parser.add_argument("--gradient", action="store_true", help="also time jax.grad of it")
     parser.add_argument("--solver", choices=SOLVERS, default="rodas4")
+    parser.add_argument("--tangent-pass", choices=TANGENT_PASSES, default="sensitivity")
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     parser.add_argument(
         "--cache",
@@ -180,7 +185,16 @@ def main() -> None:
         counts = args.crank_modes if args.crank_modes and ELASTIC.get(model, (0,))[0] else [None]
         for n in counts:
             rows.append(
-                run(model, args.cycles, args.rtol, args.periodic, args.gradient, n, args.solver)
+                run(
+                    model,
+                    args.cycles,
+                    args.rtol,
+                    args.periodic,
+                    args.gradient,
+                    n,
+                    args.solver,
+                    args.tangent_pass,
+                )
             )
             print(json.dumps(rows[-1]), flush=True)
     machine["load_average_1_5_15min_at_end"] = os.getloadavg()

@@ -14,7 +14,8 @@ stages, and without the Jacobian, i.e. a step that reuses one). With --batch B e
 is vmapped over B copies of the state (each moved by a relative 1e-6 k) and the time is
 divided by B: the cost of a design in a vmapped sweep's step. Without --batch, two laws
 alone at typical inputs follow (`law_pieces`): the ring's radial balance and the
-two-sided skirt law (value, 16 jvps, Jacobian in its 5 inputs).
+two-sided skirt law (value, 16 jvps, Jacobian in its 5 inputs). With --vjp, reverse
+mode's pieces instead (`vjp_pieces`).
 """
 
 from __future__ import annotations
@@ -99,10 +100,40 @@ def law_pieces(engine, phi0) -> dict:
     }
 
 
+def _state_vjp(g):
+    """g(t, y) -> its VJP w.r.t. y with a cotangent of ones (primal included)."""
+
+    def vjp(t, y):
+        out, pull = jax.vjp(lambda y: g(t, y), y)
+        return pull(jnp.ones_like(out))
+
+    return vjp
+
+
+def vjp_pieces(field, step, layout, reuse, reuse_state) -> dict:
+    """What reverse mode pays per step, w.r.t. the state (the engine constant): the
+    field's VJP, and a ROS34PW2 step and its VJP with a fresh Jacobian and with a given
+    one (what a backward recomputation would cost if the Jacobian were stored)."""
+    fresh = step(S._solver("ros34pw2", layout))
+    kept = step(reuse, reuse_state)
+    return {
+        "vector field": field,
+        "vector field VJP": _state_vjp(field),
+        "ROS34PW2 step, fresh Jacobian": fresh,
+        "its VJP": _state_vjp(fresh),
+        "ROS34PW2 step, given Jacobian": kept,
+        "its VJP ": _state_vjp(kept),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=0, help="vmap over this many states")
-    batch = parser.parse_args().batch
+    parser.add_argument(
+        "--vjp", action="store_true", help="reverse mode's pieces instead (`vjp_pieces`)"
+    )
+    options = parser.parse_args()
+    batch = options.batch
     engine = je.presets.ricardo_e6()
     model, layout = S.setup(engine, MECHANISM, DRIVE)
     y0 = start_state(engine, layout, None)
@@ -131,6 +162,8 @@ def main() -> None:
     }
     if not batch:  # the laws at typical inputs (they do not depend on the state here)
         pieces.update(law_pieces(engine, phi0))
+    if options.vjp:
+        pieces = vjp_pieces(field, step, layout, reuse, reuse_state)
     per = f"per lane of a batch of {batch}" if batch else "per evaluation"
     print(f"state size {y0.size}, {len(active)} active columns; ms {per}:")
     for name, g in pieces.items():

@@ -18,13 +18,14 @@ of S is not controlled), as `diffrax.PIDController` does under differentiation: 
 step-size factor is a `stop_gradient`.
 
 The vector field's arguments get their tangents from `args = (field_args,
-args_tangents)`: `args_tangents` is the pytree of field_args' leaves with a leading
-axis of P (a tangent per direction; `None` for leaves along which nothing moves), and the
-term's vector field takes and returns pairs: vf(t, (y, S), (field_args, args_tangents))
-= (f(t, y; field_args), zeros like S); the solver calls it with S and args_tangents
-None (`pair_field` builds one from f(t, y, field_args)).
-The crank angle at which a cycle starts depends on the design (its TDC), so times are
-offsets from the cycle's start; a moving start is an argument like any other.
+args_tangents)`: `args_tangents` is a tuple with one entry per leaf of field_args
+(`jax.tree.leaves` order): that leaf's tangents with a leading axis of P, or None for a
+leaf along which nothing moves (`live_outputs` finds them). The term's vector field takes
+and returns pairs, vf(t, (y, S), (field_args, args_tangents)) = (f(t, y; field_args),
+zeros like S) (`pair_field` builds it from f(t, y, field_args)); the solver calls it with
+S and args_tangents None. Solving from t = 0 keeps the times free of the inputs: a start
+time that moves with them (a cycle starts at its TDC, which moves with the design) is
+one of the field's arguments, f(t, y; args) = g(t0(args) + t, y).
 """
 
 from __future__ import annotations
@@ -100,7 +101,7 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
         def field(t, y, a):
             return terms.vf(t, (y, None), (a, None))[0]
 
-        f0, jac, f_t = linearise(lambda t, y: field(t, y, field_args), t0, y, self.active)
+        _, jac, f_t = linearise(lambda t, y: field(t, y, field_args), t0, y, self.active)
 
         leaves, treedef = jax.tree.flatten(field_args)
         live = tuple(i for i, d in enumerate(args_tangents) if d is not None)
@@ -141,7 +142,6 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
         s1 = s + jnp.einsum("i,pin->pn", solution, dus)
         y_error = (jnp.asarray(rosw.ERROR) @ us, jnp.zeros_like(s))
         q = (dense @ us, jnp.einsum("mi,pin->mpn", dense, dus))
-        del f0
         return (y1, s1), y_error, dict(y0=(y, s), q=q), None, diffrax.RESULTS.successful
 
 
@@ -183,8 +183,8 @@ def solve_with_sensitivities(
     field_args) with the derivatives of the solution along `directions` (a pytree like
     inputs with a leading axis of P directions).
 
-    Returns (ys, dys, solution): ys (len(save_ts) + 1, n) the states at save_ts and at
-    span, dys (P, len(save_ts) + 1, n) their derivatives, and the diffrax Solution (for
+    Returns (ys, dys, solution): ys (len(save_ts) + 1, n) the states at save_ts (None:
+    none; a NumPy array keeps run-time checks out of the program) and at span, dys (P, len(save_ts) + 1, n) their derivatives, and the diffrax Solution (for
     its result and step counts). The step-size controller is the one of
     `simulate.integrate_cycle` (PI, pcoeff 0.3, icoeff 0.4) on the state alone."""
     (y0, field_args), (dy0, d_args) = jax.vmap(
@@ -202,7 +202,7 @@ def solve_with_sensitivities(
         dt0=dt0,
         y0=(y0, dy0),
         args=(field_args, args_tangents),
-        saveat=diffrax.SaveAt(ts=save_ts, t1=True),
+        saveat=diffrax.SaveAt(t1=True) if save_ts is None else diffrax.SaveAt(ts=save_ts, t1=True),
         stepsize_controller=diffrax.PIDController(
             rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4, norm=state_norm
         ),

@@ -1,0 +1,169 @@
+"""Benchmark: the transient cycle's design gradient by reverse mode, by forward mode
+through diffrax, and by the forward sensitivities of `jaxengine.sensitivity`.
+
+Not a timed test: run it by hand,
+
+    .venv/bin/python benchmarks/gradient_modes.py [--rtol 3e-6]
+
+On scipy_baseline's cycle (the coupled E6 from its start state, ROS34PW2 with the
+tolerance given), the gradient of the total friction loss with respect to the 14 design
+parameters of `scipy_baseline.GRADIENT_PARAMS`:
+
+- reverse mode, `jax.grad` with `scipy_baseline.GRADIENT_CHECKPOINTS` stored states;
+- forward mode through the solve, `jax.jacfwd` with `diffrax.ForwardMode`;
+- forward sensitivities, `sensitivity.solve_with_sensitivities` (14 directions).
+
+Each is timed on its first call (compile + run) and as the fastest of three more, beside
+the forward cycle; the JSON (--json) records the gradients and their largest relative
+difference from reverse mode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import diffrax
+import jax
+import jax.numpy as jnp
+from scipy_baseline import (
+    DRIVE,
+    GRADIENT_CHECKPOINTS,
+    MECHANISM,
+    S,
+    _gradient_values,
+    machine,
+    start_state,
+    total_friction,
+)
+
+import jaxengine as je
+from jaxengine.sensitivity import solve_with_sensitivities
+
+REPEATS = 3
+MAX_STEPS = 20_000
+
+
+def _cycle_args(engine, x):
+    """(engine, model, layout, cycle start) of the engine with the parameters x."""
+    eng = je.with_params(engine, **x)
+    model, layout = S.setup(eng, MECHANISM, DRIVE)
+    return eng, model, layout, S.cycle_start(eng)
+
+
+def friction(engine, x, y0, rtol, adjoint):
+    """(total friction, steps) of one cycle from y0 by ROS34PW2 (`simulate.integrate_cycle`)."""
+    eng, model, layout, _ = _cycle_args(engine, x)
+    numerics = S.Numerics(rtol=rtol, atol=rtol, max_steps=MAX_STEPS, solver="ros34pw2")
+    sol = S.integrate_cycle(eng, model, layout, numerics, y0, save_grid=False, adjoint=adjoint)
+    steps = sol.stats["num_accepted_steps"] + sol.stats["num_rejected_steps"]
+    return total_friction(layout, sol.ys[-1]), steps
+
+
+def _field_from_start(t, y, args):
+    """The vector field at the crank angle t past the cycle's start, args = (engine,
+    model, layout, start): the sensitivities' times must not move with the design."""
+    engine, model, layout, phi0 = args
+    return S.vector_field(phi0 + t, y, (engine, model, layout))
+
+
+def sensitivity_gradient(engine, x, y0, rtol):
+    """(total friction, its gradient w.r.t. x, steps) by forward sensitivities."""
+    keys = list(x)
+    directions = {k: jnp.eye(len(keys))[i] for i, k in enumerate(keys)}
+
+    def build(x):
+        return y0, _cycle_args(engine, x)
+
+    layout = _cycle_args(engine, x)[2]
+    ys, dys, sol = solve_with_sensitivities(
+        _field_from_start,
+        build,
+        x,
+        directions,
+        span=S.CYCLE,
+        save_ts=None,
+        rtol=rtol,
+        atol=rtol,
+        max_steps=MAX_STEPS,
+        active=tuple(range(1 + layout.n_periodic)),
+    )
+    # the loss reads the energy scales of the layout, which move with the design too
+    _, d_layout = jax.vmap(
+        lambda d: jax.jvp(lambda x: _cycle_args(engine, x)[2], (x,), (d,)),
+        out_axes=(None, 0),
+    )(directions)
+    loss, d_loss = jax.vmap(
+        lambda dl, dy: jax.jvp(total_friction, (layout, ys[-1]), (dl, dy)), out_axes=(None, 0)
+    )(d_layout, dys[:, -1])
+    steps = sol.stats["num_accepted_steps"] + sol.stats["num_rejected_steps"]
+    return loss, dict(zip(keys, d_loss, strict=True)), steps
+
+
+def _timed(f, *args) -> tuple:
+    """(output, first call s, fastest of REPEATS warm calls s)."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(f(*args))
+    first = time.perf_counter() - t0
+    warm = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(*args))
+        warm.append(time.perf_counter() - t0)
+    return out, first, min(warm)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rtol", type=float, default=3e-6)
+    parser.add_argument("--json", default=None, help="also write the table to this file")
+    options = parser.parse_args()
+    rtol = options.rtol
+    engine = je.presets.ricardo_e6()
+    _, layout = S.setup(engine, MECHANISM, DRIVE)
+    y0 = start_state(engine, layout, None)
+    x = _gradient_values(engine)
+    reverse = S.reverse_adjoint(S.Numerics(max_steps=MAX_STEPS, checkpoints=GRADIENT_CHECKPOINTS))
+    programs = {
+        "forward cycle": jax.jit(lambda x, y: friction(engine, x, y, rtol, reverse)),
+        "reverse mode": jax.jit(jax.grad(lambda x, y: friction(engine, x, y, rtol, reverse)[0])),
+        "forward mode (jacfwd, ForwardMode)": jax.jit(
+            jax.jacfwd(lambda x, y: friction(engine, x, y, rtol, diffrax.ForwardMode())[0])
+        ),
+        "forward sensitivities": jax.jit(lambda x, y: sensitivity_gradient(engine, x, y, rtol)),
+    }
+    rows, gradients = {}, {}
+    for name, program in programs.items():
+        out, first, warm = _timed(program, x, y0)
+        rows[name] = {"first_call_s (compile + run)": round(first, 1), "warm_s": round(warm, 3)}
+        if name == "forward cycle":
+            rows[name]["steps"] = int(out[1])
+        elif name == "forward sensitivities":
+            gradients[name] = out[1]
+            rows[name]["steps"] = int(out[2])
+        else:
+            gradients[name] = out
+        print(name, rows[name], flush=True)
+    forward_s = rows["forward cycle"]["warm_s"]
+    reference = gradients["reverse mode"]
+    for name, g in gradients.items():
+        rows[name]["over_forward_cycle"] = round(rows[name]["warm_s"] / forward_s, 2)
+        rows[name]["max_relative_difference_from_reverse"] = max(
+            abs(float(g[k]) / float(reference[k]) - 1.0) for k in reference
+        )
+        rows[name]["gradient"] = {k: float(v) for k, v in g.items()}
+    print(f"rtol {rtol:g}; s warm (first call), x the forward cycle:")
+    for name, row in rows.items():
+        ratio = row.get("over_forward_cycle", 1.0)
+        diff = row.get("max_relative_difference_from_reverse")
+        extra = "" if diff is None else f", differs from reverse mode by {diff:.1e}"
+        first = row["first_call_s (compile + run)"]
+        print(f"  {name:<36} {row['warm_s']:7.3f} ({first:5.1f}) {ratio:5.2f}x{extra}")
+    if options.json:
+        with open(options.json, "w") as f:
+            json.dump({"machine": machine(), "rtol": rtol, "rows": rows}, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
