@@ -112,7 +112,7 @@ def run(
     with_gradient=False,
     crank_modes: int | None = None,
     solver: str = "rodas4",
-    tangent_pass: str = "sensitivity",
+    tangent_pass: str | None = None,
 ) -> dict:
     engine = engine_for(model, crank_modes)
     options = dict(MODELS[model], rtol=rtol, atol=rtol, solver=solver, throw=False)
@@ -154,7 +154,9 @@ def main() -> None:
     parser.add_argument("--periodic", action="store_true", help="also time the periodic orbit")
     parser.add_argument("--gradient", action="store_true", help="also time jax.grad of it")
     parser.add_argument("--solver", choices=SOLVERS, default="rodas4")
-    parser.add_argument("--tangent-pass", choices=TANGENT_PASSES, default="sensitivity")
+    parser.add_argument(
+        "--tangent-pass", choices=TANGENT_PASSES, default=None, help="default: the solver's"
+    )
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     parser.add_argument(
         "--cache",

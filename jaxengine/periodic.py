@@ -22,11 +22,11 @@ written as a `custom_vjp`, so `jax.grad` of any cycle quantity is the gradient o
 forward pass through the kept cycle that carries tangents: one per component of z and
 one per scalar of each engine parameter being differentiated (the custom_vjp's
 `symbolic_zeros` tells which), so a gradient with respect to k parameters costs n_z + k
-tangents and no reverse pass through the solver. By default (`Numerics.tangent_pass`
-"sensitivity") that pass is `sensitivity.solve_with_sensitivities`: ROS34PW2 steps that
-differentiate only their stages, whatever solver found the orbit; "forward_mode" is
-`jax.jvp` through the primal solver (`diffrax.ForwardMode`), the scheme described below
-for Rodas4. Measured in docs/performance.md ("Forward sensitivities").
+tangents and no reverse pass through the solver. With solver="ros34pw2" that pass is by
+default `sensitivity.solve_with_sensitivities` (`Numerics.tangent_pass` "sensitivity"):
+ROS34PW2 steps that differentiate only their stages. Otherwise, and with "forward_mode",
+it is `jax.jvp` through the primal solver (`diffrax.ForwardMode`), the scheme described
+below. Measured in docs/performance.md ("Forward sensitivities").
 
 The tangent pass runs at a tolerance 100x tighter than the primal cycle
 (`Numerics.tangent_tol_ratio`, with more steps allowed): the step controller watches the
@@ -82,6 +82,7 @@ from .simulate import (
     initial_state,
     integrate_cycle,
     setup,
+    tangent_pass_of,
     vector_field,
 )
 
@@ -167,12 +168,10 @@ TANGENT_TOL_RATIO = {"rodas4": 1e-2, "kvaerno5": 1e-2, "ros34pw2": 1.0}
 
 def tangent_numerics(numerics: Numerics) -> Numerics:
     """The solver settings of the tangent pass: tolerances times `tangent_tol_ratio`
-    (None: `TANGENT_TOL_RATIO` of the solver that takes the tangents, ROS34PW2 for the
-    "sensitivity" pass)."""
+    (None: the solver's `TANGENT_TOL_RATIO`)."""
     ratio = numerics.tangent_tol_ratio
     if ratio is None:
-        sensitivity = numerics.tangent_pass == "sensitivity"
-        ratio = TANGENT_TOL_RATIO["ros34pw2" if sensitivity else numerics.solver]
+        ratio = TANGENT_TOL_RATIO[numerics.solver]
     return dataclasses.replace(
         numerics,
         rtol=max(numerics.rtol * ratio, 1e-12),
@@ -222,7 +221,7 @@ def _orbit_fwd(engine, mechanism, drive, numerics):
     p = jnp.concatenate([jnp.ravel(leaves[i]) for i in active] + [jnp.zeros(0)])
     n_z = orbit.z.shape[0]
     basis = jnp.eye(n_z + p.shape[0], dtype=orbit.z.dtype)
-    if numerics.tangent_pass == "sensitivity":
+    if tangent_pass_of(numerics) == "sensitivity":
         ys_d, f_d = _sensitivities(leaves, treedef, active, mechanism, drive, tight, orbit.z, p)
     else:
 

@@ -52,9 +52,10 @@ class Numerics(eqx.Module):
         checkpoints: solver states a reverse-mode derivative of a transient cycle keeps
             (`reverse_adjoint`; None: diffrax's default).
         tangent_pass: how the periodic gradient's tangents of the kept cycle are
-            computed: "sensitivity" (default: `jaxengine.sensitivity`, ROS34PW2 steps
-            carrying the tangents beside the state, whatever the primal solver) or
-            "forward_mode" (`jax.jvp` through the primal solver, `diffrax.ForwardMode`).
+            computed: "sensitivity" (ROS34PW2 only, its default: `jaxengine.sensitivity`,
+            the tangents carried beside the state) or "forward_mode" (`jax.jvp` through
+            the solver, `diffrax.ForwardMode`; the default of the other solvers). None:
+            the solver's default (`tangent_pass_of`).
     """
 
     rtol: float = eqx.field(static=True, default=1e-6)
@@ -68,7 +69,7 @@ class Numerics(eqx.Module):
     jacobian_age: int = eqx.field(static=True, default=1)
     tangent_tol_ratio: float | None = eqx.field(static=True, default=None)
     checkpoints: int | None = eqx.field(static=True, default=None)
-    tangent_pass: str = eqx.field(static=True, default="sensitivity")
+    tangent_pass: str | None = eqx.field(static=True, default=None)
 
 
 class Layout(eqx.Module):
@@ -230,6 +231,17 @@ SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
 TANGENT_PASSES = ("sensitivity", "forward_mode")
 
 
+def tangent_pass_of(numerics: Numerics) -> str:
+    """The periodic gradient's tangent pass: `numerics.tangent_pass`, or by default
+    "sensitivity" for ROS34PW2 and "forward_mode" for the others. The sensitivity pass
+    differentiates ROS34PW2's steps; with another solver's orbit it was measured 5 % off
+    central differences at 1200 rpm / 40 N m (docs/performance.md), so it is ROS34PW2's
+    alone."""
+    if numerics.tangent_pass is not None:
+        return numerics.tangent_pass
+    return "sensitivity" if numerics.solver == "ros34pw2" else "forward_mode"
+
+
 def _solver(name: str, layout: Layout, jacobian_age: int = 1):
     """The ODE solver by name. The Rosenbrock solvers' Jacobians skip the energy
     accumulators' columns: no rate depends on an accumulator."""
@@ -374,7 +386,7 @@ def simulate(
     solver: str = "rodas4",
     jacobian_age: int = 1,
     checkpoints: int | None = None,
-    tangent_pass: str = "sensitivity",
+    tangent_pass: str | None = None,
     progress=None,
     throw: bool = True,
 ) -> Result:
@@ -418,9 +430,9 @@ def simulate(
             beyond it are recomputed more than once. More costs memory (~0.3 kB each for
             the rigid coupled model).
         tangent_pass: periodic runs: how `jax.grad` gets the kept cycle's tangents:
-            "sensitivity" (ROS34PW2 steps carrying them beside the state, at the
-            primal tolerance, whatever the solver; `jaxengine.sensitivity`) or
-            "forward_mode" (`jax.jvp` through the primal solver; Rodas4 and Kvaerno5 at
+            "sensitivity" (solver="ros34pw2" only, its default: ROS34PW2 steps carrying
+            them beside the state, `jaxengine.sensitivity`) or "forward_mode" (`jax.jvp`
+            through the solver; the default of Rodas4 and Kvaerno5, which take it at
             1e-2 of the tolerance). docs/performance.md compares them.
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
@@ -451,8 +463,13 @@ def simulate(
         raise ValueError(f"jacobian_age={jacobian_age!r}: allowed integers >= 1")
     if checkpoints is not None and not (isinstance(checkpoints, int) and checkpoints >= 1):
         raise ValueError(f"checkpoints={checkpoints!r}: allowed None or integers >= 1")
-    if tangent_pass not in TANGENT_PASSES:
-        raise ValueError(f"tangent_pass={tangent_pass!r}: allowed {TANGENT_PASSES}")
+    if tangent_pass is not None and tangent_pass not in TANGENT_PASSES:
+        raise ValueError(f"tangent_pass={tangent_pass!r}: allowed None or {TANGENT_PASSES}")
+    if tangent_pass == "sensitivity" and solver != "ros34pw2":
+        raise ValueError(
+            f"tangent_pass='sensitivity': only with solver='ros34pw2'; allowed None or "
+            f"'forward_mode' with solver={solver!r}"
+        )
     if jacobian_age != 1 and solver != "ros34pw2":
         raise ValueError(
             f"jacobian_age={jacobian_age}: only solver='ros34pw2' keeps a Jacobian; "

@@ -243,11 +243,13 @@ def test_bad_checkpoints_are_rejected(engine, foundation):
 def test_bad_tangent_pass_is_rejected(engine, foundation):
     with pytest.raises(ValueError, match="tangent_pass='reverse': allowed"):
         je.simulate(engine, tangent_pass="reverse", **foundation)
+    with pytest.raises(ValueError, match="only with solver='ros34pw2'"):
+        je.simulate(engine, tangent_pass="sensitivity", **foundation)
 
 
 def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
     """The periodic orbit's gradient with its tangents carried by `jaxengine.sensitivity`
-    (the default) and by `jax.jvp` through ROS34PW2 itself: the same derivative of the same
+    (ROS34PW2's default) and by `jax.jvp` through ROS34PW2 itself: the same derivative of the same
     method, on step sequences that differ only by rounding (the sensitivity pass counts
     the crank angle from the cycle's start)."""
     settings = {**foundation, "solver": "ros34pw2", "rtol": 1e-7, "atol": 1e-7}
