@@ -120,9 +120,9 @@ def vjp_pieces(field, step, layout, reuse, reuse_state) -> dict:
         "vector field": field,
         "vector field VJP": _state_vjp(field),
         "ROS34PW2 step, fresh Jacobian": fresh,
-        "its VJP": _state_vjp(fresh),
+        "ROS34PW2 step, fresh Jacobian, VJP": _state_vjp(fresh),
         "ROS34PW2 step, given Jacobian": kept,
-        "its VJP ": _state_vjp(kept),
+        "ROS34PW2 step, given Jacobian, VJP": _state_vjp(kept),
     }
 
 
