@@ -61,13 +61,6 @@ def friction(engine, x, y0, rtol, adjoint):
     return total_friction(layout, sol.ys[-1]), steps
 
 
-def _field_from_start(t, y, args):
-    """The vector field at the crank angle t past the cycle's start, args = (engine,
-    model, layout, start): the sensitivities' times must not move with the design."""
-    engine, model, layout, phi0 = args
-    return S.vector_field(phi0 + t, y, (engine, model, layout))
-
-
 def sensitivity_gradient(engine, x, y0, rtol):
     """(total friction, its gradient w.r.t. x, steps) by forward sensitivities."""
     keys = list(x)
@@ -78,14 +71,13 @@ def sensitivity_gradient(engine, x, y0, rtol):
 
     layout = _cycle_args(engine, x)[2]
     ys, dys, sol = solve_with_sensitivities(
-        _field_from_start,
+        S.vector_field_from_start,
         build,
         x,
         directions,
         span=S.CYCLE,
         save_ts=None,
-        rtol=rtol,
-        atol=rtol,
+        controller=S.step_controller(S.Numerics(rtol=rtol, atol=rtol)),
         max_steps=MAX_STEPS,
         active=tuple(range(1 + layout.n_periodic)),
     )

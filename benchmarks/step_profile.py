@@ -160,10 +160,10 @@ def main() -> None:
         "ROS34PW2 step, fresh Jacobian": step(S._solver("ros34pw2", layout)),
         "ROS34PW2 step, kept Jacobian": step(reuse, reuse_state),
     }
-    if not batch:  # the laws at typical inputs (they do not depend on the state here)
-        pieces.update(law_pieces(engine, phi0))
     if options.vjp:
         pieces = vjp_pieces(field, step, layout, reuse, reuse_state)
+    elif not batch:  # the laws at typical inputs (they do not depend on the state here)
+        pieces.update(law_pieces(engine, phi0))
     per = f"per lane of a batch of {batch}" if batch else "per evaluation"
     print(f"state size {y0.size}, {len(active)} active columns; ms {per}:")
     for name, g in pieces.items():

@@ -81,9 +81,11 @@ from .simulate import (
     cycle_start,
     initial_state,
     integrate_cycle,
+    save_offsets,
     setup,
+    step_controller,
     tangent_pass_of,
-    vector_field,
+    vector_field_from_start,
 )
 
 _MAX_STEP_RATIO = 10.0  # largest Broyden step, in fixed-point steps (RMS)
@@ -222,7 +224,9 @@ def _orbit_fwd(engine, mechanism, drive, numerics):
     n_z = orbit.z.shape[0]
     basis = jnp.eye(n_z + p.shape[0], dtype=orbit.z.dtype)
     if tangent_pass_of(numerics) == "sensitivity":
-        ys_d, f_d = _sensitivities(leaves, treedef, active, mechanism, drive, tight, orbit.z, p)
+        ys_d, f_d = _sensitivities(
+            leaves, treedef, active, mechanism, drive, tight, orbit.z, p, basis
+        )
     else:
 
         def saved_and_residual(z, p):
@@ -242,38 +246,31 @@ def _orbit_fwd(engine, mechanism, drive, numerics):
     return orbit, saved
 
 
-def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p):
-    """(d ys / d v, d F / d v) along v, the basis of (z, p) (z first), by
+def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p, basis):
+    """(d ys / d v, d F / d v) along v, the rows of basis over (z, p) (z first), by
     `sensitivity.solve_with_sensitivities`: ROS34PW2 steps carrying the tangents, the
     cycle's crank angle counted from its start (which moves with the TDC). NaN where the
     pass fails (a gradient must not come out finite and wrong)."""
     n_z = z.shape[0]
-    basis = jnp.eye(n_z + p.shape[0], dtype=z.dtype)
 
     def build(inputs):
         z, p = inputs
         e = _spliced(leaves, treedef, active, p)
         model, layout = setup(e, mechanism, drive)
         y0 = layout.with_periodic_part(initial_state(e, layout), z)
-        return y0, ((e, model, layout), cycle_start(e))
-
-    def field(t, y, args):
-        field_args, phi0 = args
-        return vector_field(phi0 + t, y, field_args)
+        return y0, (e, model, layout, cycle_start(e))
 
     layout = jax.eval_shape(
         lambda: setup(_spliced(leaves, treedef, active, p), mechanism, drive)[1]
     )
-    save_ts = CYCLE * jnp.arange(numerics.n_save) / numerics.n_save
     _, dys, sol = solve_with_sensitivities(
-        field,
+        vector_field_from_start,
         build,
         (z, p),
         (basis[:, :n_z], basis[:, n_z:]),
         span=CYCLE,
-        save_ts=save_ts,
-        rtol=numerics.rtol,
-        atol=numerics.atol,
+        save_ts=save_offsets(numerics),
+        controller=step_controller(numerics),
         max_steps=numerics.max_steps,
         active=tuple(range(1 + layout.n_periodic)),
     )

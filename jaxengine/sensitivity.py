@@ -177,16 +177,16 @@ def live_outputs(fn, *args) -> tuple[bool, ...]:
 
 
 def solve_with_sensitivities(
-    field, build, inputs, directions, *, span, save_ts, rtol, atol, max_steps, active, dt0=1e-3
+    field, build, inputs, directions, *, span, save_ts, controller, max_steps, active, dt0=1e-3
 ):
     """Integrate y' = field(t, y, field_args) over [0, span] from build(inputs) = (y0,
     field_args) with the derivatives of the solution along `directions` (a pytree like
     inputs with a leading axis of P directions).
 
     Returns (ys, dys, solution): ys (len(save_ts) + 1, n) the states at save_ts (None:
-    none; a NumPy array keeps run-time checks out of the program) and at span, dys (P, len(save_ts) + 1, n) their derivatives, and the diffrax Solution (for
-    its result and step counts). The step-size controller is the one of
-    `simulate.integrate_cycle` (PI, pcoeff 0.3, icoeff 0.4) on the state alone."""
+    none) and at span, dys (P, len(save_ts) + 1, n) their derivatives, and the diffrax
+    Solution (for its result and step counts). `controller` is a
+    `diffrax.PIDController`; its norm is replaced by `state_norm` (the state alone)."""
     (y0, field_args), (dy0, d_args) = jax.vmap(
         lambda d: jax.jvp(build, (inputs,), (d,)), out_axes=(None, 0)
     )(directions)
@@ -203,9 +203,7 @@ def solve_with_sensitivities(
         y0=(y0, dy0),
         args=(field_args, args_tangents),
         saveat=diffrax.SaveAt(t1=True) if save_ts is None else diffrax.SaveAt(ts=save_ts, t1=True),
-        stepsize_controller=diffrax.PIDController(
-            rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4, norm=state_norm
-        ),
+        stepsize_controller=eqx.tree_at(lambda c: c.norm, controller, state_norm),
         max_steps=max_steps,
         adjoint=diffrax.ForwardMode(),
         throw=False,

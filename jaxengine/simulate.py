@@ -256,13 +256,35 @@ def _solver(name: str, layout: Layout, jacobian_age: int = 1):
     raise ValueError(f"solver={name!r}: allowed {SOLVERS}")
 
 
+def vector_field_from_start(t, y, args):
+    """`vector_field` at the crank angle t past a start phi0, args = (engine, model,
+    layout, phi0): for solves whose times must not move with the design (the cycle's
+    start, its TDC, does)."""
+    engine, model, layout, phi0 = args
+    return vector_field(phi0 + t, y, (engine, model, layout))
+
+
+def save_offsets(numerics: Numerics) -> jax.Array:
+    """Crank angles of the output grid past the cycle's start [rad]: n_save over 4 pi."""
+    return CYCLE * jnp.arange(numerics.n_save) / numerics.n_save
+
+
+def step_controller(numerics: Numerics, norm=None) -> diffrax.PIDController:
+    """The cycle's step-size controller (PI) at the tolerances of numerics; `norm` of the
+    scaled error (None: diffrax's RMS over the state)."""
+    options = {} if norm is None else {"norm": norm}
+    return diffrax.PIDController(
+        rtol=numerics.rtol, atol=numerics.atol, pcoeff=0.3, icoeff=0.4, **options
+    )
+
+
 def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
     """Integrate the kept cycle from its start (`cycle_start`) over 4 pi. Returns the
     diffrax Solution; with save_grid its ys are the n_save grid states, then the final one."""
     phi0 = cycle_start(engine)
     phi1 = phi0 + CYCLE
     if save_grid:
-        ts = phi0 + CYCLE * jnp.arange(numerics.n_save) / numerics.n_save
+        ts = phi0 + save_offsets(numerics)
         saveat = diffrax.SaveAt(ts=ts, t1=True)
     else:
         saveat = diffrax.SaveAt(t1=True)
@@ -275,9 +297,7 @@ def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
         y0=y0,
         args=(engine, model, layout),
         saveat=saveat,
-        stepsize_controller=diffrax.PIDController(
-            rtol=numerics.rtol, atol=numerics.atol, pcoeff=0.3, icoeff=0.4
-        ),
+        stepsize_controller=step_controller(numerics),
         max_steps=numerics.max_steps,
         adjoint=adjoint,
         throw=False,

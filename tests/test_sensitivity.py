@@ -34,8 +34,7 @@ def _sensitivities(rtol):
         jnp.eye(3),
         span=SPAN,
         save_ts=SAVE_TS,
-        rtol=rtol,
-        atol=rtol,
+        controller=diffrax.PIDController(rtol=rtol, atol=rtol, pcoeff=0.3, icoeff=0.4),
         max_steps=10_000,
         active=None,
     )
