@@ -11,7 +11,8 @@ parameters of `scipy_baseline.GRADIENT_PARAMS`:
 
 - reverse mode, `jax.grad` with `scipy_baseline.GRADIENT_CHECKPOINTS` stored states;
 - forward mode through the solve, `jax.jacfwd` with `diffrax.ForwardMode`;
-- forward sensitivities, `sensitivity.solve_with_sensitivities` (14 directions).
+- forward sensitivities, `sensitivity.solve_with_sensitivities` (14 directions, their
+  error controlled as in the periodic gradient's pass, `periodic.TANGENT_WEIGHT`).
 
 Each is timed on its first call (compile + run) and as the fastest of three more, beside
 the forward cycle; the JSON (--json) records the gradients and their largest relative
@@ -39,6 +40,7 @@ from scipy_baseline import (
 )
 
 import jaxengine as je
+from jaxengine.periodic import TANGENT_WEIGHT
 from jaxengine.sensitivity import solve_with_sensitivities
 
 REPEATS = 3
@@ -80,6 +82,7 @@ def sensitivity_gradient(engine, x, y0, rtol):
         controller=S.step_controller(S.Numerics(rtol=rtol, atol=rtol)),
         max_steps=MAX_STEPS,
         active=tuple(range(1 + layout.n_periodic)),
+        tangent_weight=TANGENT_WEIGHT,
     )
     # the loss reads the energy scales of the layout, which move with the design too
     _, d_layout = jax.vmap(

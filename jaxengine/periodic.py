@@ -22,30 +22,31 @@ written as a `custom_vjp`, so `jax.grad` of any cycle quantity is the gradient o
 forward pass through the kept cycle that carries tangents: one per component of z and
 one per scalar of each engine parameter being differentiated (the custom_vjp's
 `symbolic_zeros` tells which), so a gradient with respect to k parameters costs n_z + k
-tangents and no reverse pass through the solver. With solver="ros34pw2" that pass is by
-default `sensitivity.solve_with_sensitivities` (`Numerics.tangent_pass` "sensitivity"):
-ROS34PW2 steps that differentiate only their stages. Otherwise, and with "forward_mode",
-it is `jax.jvp` through the primal solver (`diffrax.ForwardMode`), the scheme described
-below. Measured in docs/performance.md ("Forward sensitivities").
+tangents and no reverse pass through the solver. By default (`Numerics.tangent_pass`
+"sensitivity", whatever solver found the orbit) that pass is
+`sensitivity.solve_with_sensitivities`: ROS34PW2 steps that differentiate only their
+stages, with the tangents' error estimate in the step control. "forward_mode" is
+`jax.jvp` through the primal solver (`diffrax.ForwardMode`). Measured in
+docs/performance.md ("Forward sensitivities", "Error control on the tangents").
 
-The tangent pass runs at a tolerance 100x tighter than the primal cycle
-(`Numerics.tangent_tol_ratio`, with more steps allowed): the step controller watches the
-state, not its tangents, and near firing TDC at low speed the ring film rides on its
-asperities, where the film-rate law is extremely stiff and curved (its second directional
-derivative along the 1200 rpm / 20 N m orbit peaks at 4.6e12x its cycle median); a
-Rosenbrock step's tangent carries a term in that curvature times the step, so at the
-primal tolerance an unlucky step sequence can wreck the tangent while the state stays
-accurate. Measured on the offset study's vmapped slope program (crank offset 0, points
-1200 rpm / 20 and 40 N m, 2400 / 20): d(friction)/d(crank offset) at 1200 / 20 was 5.7e5
-J/m with the tangents at rtol 1e-6 and -21.71 J/m at 1e-8 (central differences of the
-sweep, 2.5 mm apart: -21.80); the other two points unchanged (-21.49, -34.11).
-
-With solver="ros34pw2" the tangent pass runs at the primal tolerance
-(`TANGENT_TOL_RATIO`): a Rosenbrock-W method's derivative holds its Jacobian constant, so
-the tangents carry no second derivative of the vector field, and the curvature term
-above is absent. Measured on the same slope program with the tangents at the primal rtol
-1e-6: -21.70, -21.48, -34.12 J/m at the three points (sweep central differences -21.80,
--21.59, -34.30; the 2.5 mm span's curvature), 199 s with compile on 2 cores.
+Why the tangents' error must be controlled: near firing TDC at low speed the ring film
+rides on its asperities, where the film-rate law is extremely stiff and curved (its second
+directional derivative along the 1200 rpm / 20 N m orbit peaks at 4.6e12x its cycle
+median), and the Jacobian changes by orders of magnitude within a step. A step the state
+accepts can then wreck the tangents: Rodas4's carry a term in that curvature times the
+step; ROS34PW2's, which hold the step's Jacobian constant, are a W-method step of the
+variational equation, stable only while that Jacobian is close to the one along the step.
+With the step control on the state alone the offset study's slope d(friction)/d(crank
+offset) at 1200 rpm came out -3316 J/m at 40.001 N m and 2.9e57 J/m at 40 N m (ROS34PW2's
+tangents from Rodas4's orbit at 1 and 0.1x the tolerance), -21.49 J/m at their
+neighbours; with the control on the tangents too, -21.489 J/m at all of them. The
+"sensitivity" pass runs at the primal tolerance (`TANGENT_TOL_RATIO`), the tangents held
+to it divided by `TANGENT_WEIGHT` (100x looser: they feed a gradient, and the bad steps
+miss by orders of magnitude); "forward_mode" has no control on its tangents and runs
+100x tighter than the primal cycle, with more steps allowed, which makes a bad step rarer
+but does not exclude one (session 8's fix, docs/validation.md, "Wrong gradients at 1200
+rpm": the slope at 1200 / 20 N m was 5.7e5 J/m with Rodas4's tangents at rtol 1e-6, -21.71
+J/m at 1e-8).
 
 Why forward mode for the p-terms, not a reverse pass (`diffrax.RecursiveCheckpointAdjoint`)
 as before: a reverse pass has no tolerance of its own to tighten, and its result depends
@@ -164,16 +165,20 @@ def _broyden(engine, mechanism, drive, numerics) -> Orbit:
 TANGENT_STEP_FACTOR = 4  # steps of Rodas4 grow as tol^(-1/4): 100x tighter, ~3.2x steps
 
 
-# The tangent pass's tolerance over the primal one, per solver (module docstring).
-TANGENT_TOL_RATIO = {"rodas4": 1e-2, "kvaerno5": 1e-2, "ros34pw2": 1.0}
+# The tangent pass's tolerance over the primal one (module docstring): "forward_mode"
+# watches the state alone and needs the margin; "sensitivity" controls its tangents' error.
+TANGENT_TOL_RATIO = {"forward_mode": 1e-2, "sensitivity": 1.0}
+# The sensitivity pass's `solve_with_sensitivities(tangent_weight=)`: the tangents held to
+# 100x the state's tolerance (docs/performance.md, "Error control on the tangents").
+TANGENT_WEIGHT = 1e-2
 
 
 def tangent_numerics(numerics: Numerics) -> Numerics:
     """The solver settings of the tangent pass: tolerances times `tangent_tol_ratio`
-    (None: the solver's `TANGENT_TOL_RATIO`)."""
+    (None: `TANGENT_TOL_RATIO` of the pass, `simulate.tangent_pass_of`)."""
     ratio = numerics.tangent_tol_ratio
     if ratio is None:
-        ratio = TANGENT_TOL_RATIO[numerics.solver]
+        ratio = TANGENT_TOL_RATIO[tangent_pass_of(numerics)]
     return dataclasses.replace(
         numerics,
         rtol=max(numerics.rtol * ratio, 1e-12),
@@ -248,10 +253,14 @@ def _orbit_fwd(engine, mechanism, drive, numerics):
 
 def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p, basis):
     """(d ys / d v, d F / d v) along v, the rows of basis over (z, p) (z first), by
-    `sensitivity.solve_with_sensitivities`: ROS34PW2 steps carrying the tangents, the
-    cycle's crank angle counted from its start (which moves with the TDC). NaN where the
-    pass fails (a gradient must not come out finite and wrong)."""
+    `sensitivity.solve_with_sensitivities`: ROS34PW2 steps carrying the tangents, their
+    error controlled with the state's, the cycle's crank angle counted from its start
+    (which moves with the TDC). The solve takes the parameter directions scaled by |p|
+    (1 where p = 0), so that the tangents' tolerance is relative whatever the unit. NaN
+    where the pass fails (a gradient must not come out finite and wrong)."""
     n_z = z.shape[0]
+    p_scale = jnp.where(p == 0, 1.0, jnp.abs(p))
+    scale = jnp.concatenate([jnp.ones(n_z, p.dtype), p_scale])
 
     def build(inputs):
         z, p = inputs
@@ -267,14 +276,16 @@ def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p, ba
         vector_field_from_start,
         build,
         (z, p),
-        (basis[:, :n_z], basis[:, n_z:]),
+        (basis[:, :n_z], basis[:, n_z:] * p_scale),
         span=CYCLE,
         save_ts=save_offsets(numerics),
         controller=step_controller(numerics),
         max_steps=numerics.max_steps,
         active=tuple(range(1 + layout.n_periodic)),
+        tangent_weight=TANGENT_WEIGHT,
     )
     d_f = jax.vmap(layout.periodic_part)(dys[:, -1]) - basis[:, :n_z]
+    dys, d_f = dys / scale[:, None, None], d_f / scale[:, None]
     ok = sol.result == diffrax.RESULTS.successful
     return jnp.where(ok, dys, jnp.nan), jnp.where(ok, d_f, jnp.nan)
 

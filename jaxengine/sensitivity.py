@@ -13,9 +13,17 @@ differentiates only the stages of each step:
 the derivative of `rosw.Ros34PW2`'s step (module docstring there) with its Jacobian W,
 f_t and the step h held constant, i.e. exactly what reverse or forward mode through
 `Ros34PW2(frozen_jacobian=True)` differentiates (a W-method step of the variational
-equation, consistent to order 3). The step size is chosen on the state alone (the error
-of S is not controlled), as `diffrax.PIDController` does under differentiation: its
-step-size factor is a `stop_gradient`.
+equation, consistent to order 3).
+
+The step-size controller watches the error estimates of both, y and S (`pair_norm`), as
+CVODES does with its sensitivities' error control: the tangents' W-method step is stable
+only while W is close to the Jacobian along the step, and where the vector field's
+Jacobian changes by orders of magnitude within a step (the ring film pinned on its
+asperities at firing TDC, docs/validation.md) a step the state accepts can multiply the
+tangents by a huge factor. Watching y alone (`tangent_weight=0`, what
+`diffrax.PIDController` does under differentiation) takes exactly the steps of the
+primal solve, and was measured to give periodic slopes of 1e57 J/m at 1200 rpm
+(docs/performance.md, "Error control on the tangents").
 
 The vector field's arguments get their tangents from `args = (field_args,
 args_tangents)`: `args_tangents` is a tuple with one entry per leaf of field_args
@@ -73,9 +81,13 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
     Attributes:
         active: static indices of the state components the vector field depends on
             (as `rosw.Ros34PW2.active`; None: all).
+        tangent_weight: the tangents' error estimate counts times this in the step's
+            error (`pair_norm`): 1 holds them to the state's tolerance, less to a looser
+            one (tolerance / weight), 0 leaves them out (the primal's steps).
     """
 
     active: tuple[int, ...] | None = eqx.field(static=True, default=None)
+    tangent_weight: float = eqx.field(static=True, default=1.0)
 
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar[Callable[..., SensitivityInterpolation]] = SensitivityInterpolation
@@ -140,7 +152,9 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
         solution, dense = jnp.asarray(rosw.SOLUTION), jnp.asarray(rosw.DENSE)
         y1 = y + solution @ us
         s1 = s + jnp.einsum("i,pin->pn", solution, dus)
-        y_error = (jnp.asarray(rosw.ERROR) @ us, jnp.zeros_like(s))
+        error = jnp.asarray(rosw.ERROR)
+        s_error = self.tangent_weight * jnp.einsum("i,pin->pn", error, dus)
+        y_error = (error @ us, s_error)
         q = (dense @ us, jnp.einsum("mi,pin->mpn", dense, dus))
         return (y1, s1), y_error, dict(y0=(y, s), q=q), None, diffrax.RESULTS.successful
 
@@ -154,9 +168,14 @@ def pair_field(f):
     return vf
 
 
-def state_norm(error) -> jax.Array:
-    """RMS norm of the state's part of a (y, S) error: the controller watches y only."""
-    return optx.rms_norm(error[0])
+def pair_norm(error) -> jax.Array:
+    """The larger of the RMS norms of the state's and the tangents' parts of a (y, S)
+    error, each already scaled by atol + rtol |.| elementwise (diffrax's controller): a
+    step must resolve both."""
+    y_error, s_error = error
+    if s_error.size == 0:
+        return optx.rms_norm(y_error)
+    return jnp.maximum(optx.rms_norm(y_error), optx.rms_norm(s_error))
 
 
 def live_outputs(fn, *args) -> tuple[bool, ...]:
@@ -177,7 +196,18 @@ def live_outputs(fn, *args) -> tuple[bool, ...]:
 
 
 def solve_with_sensitivities(
-    field, build, inputs, directions, *, span, save_ts, controller, max_steps, active, dt0=1e-3
+    field,
+    build,
+    inputs,
+    directions,
+    *,
+    span,
+    save_ts,
+    controller,
+    max_steps,
+    active,
+    dt0=1e-3,
+    tangent_weight=1.0,
 ):
     """Integrate y' = field(t, y, field_args) over [0, span] from build(inputs) = (y0,
     field_args) with the derivatives of the solution along `directions` (a pytree like
@@ -186,7 +216,9 @@ def solve_with_sensitivities(
     Returns (ys, dys, solution): ys (len(save_ts) + 1, n) the states at save_ts (None:
     none) and at span, dys (P, len(save_ts) + 1, n) their derivatives, and the diffrax
     Solution (for its result and step counts). `controller` is a
-    `diffrax.PIDController`; its norm is replaced by `state_norm` (the state alone)."""
+    `diffrax.PIDController`; its norm is replaced by `pair_norm`, in which the tangents'
+    error counts times `tangent_weight` (`Ros34PW2Sensitivity`). Its atol applies to S
+    as to y: give directions that move y by order-one amounts."""
     (y0, field_args), (dy0, d_args) = jax.vmap(
         lambda d: jax.jvp(build, (inputs,), (d,)), out_axes=(None, 0)
     )(directions)
@@ -196,14 +228,14 @@ def solve_with_sensitivities(
     )
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(pair_field(field)),
-        Ros34PW2Sensitivity(active=active),
+        Ros34PW2Sensitivity(active=active, tangent_weight=tangent_weight),
         t0=0.0,
         t1=span,
         dt0=dt0,
         y0=(y0, dy0),
         args=(field_args, args_tangents),
         saveat=diffrax.SaveAt(t1=True) if save_ts is None else diffrax.SaveAt(ts=save_ts, t1=True),
-        stepsize_controller=eqx.tree_at(lambda c: c.norm, controller, state_norm),
+        stepsize_controller=eqx.tree_at(lambda c: c.norm, controller, pair_norm),
         max_steps=max_steps,
         adjoint=diffrax.ForwardMode(),
         throw=False,

@@ -47,15 +47,15 @@ class Numerics(eqx.Module):
         jacobian_age: ros34pw2 only: accepted steps a Jacobian serves (1: every step).
         tangent_tol_ratio: the periodic gradient's tangent pass through the kept cycle
             runs at rtol and atol times this (floored at 1e-12), with max_steps times
-            `TANGENT_STEP_FACTOR`; None: the solver's `periodic.TANGENT_TOL_RATIO`, 1e-2
-            for Rodas4 and Kvaerno5, 1 for ROS34PW2 (`periodic`: why).
+            `TANGENT_STEP_FACTOR`; None: the pass's `periodic.TANGENT_TOL_RATIO`, 1 for
+            "sensitivity", 1e-2 for "forward_mode" (`periodic`: why).
         checkpoints: solver states a reverse-mode derivative of a transient cycle keeps
             (`reverse_adjoint`; None: diffrax's default).
         tangent_pass: how the periodic gradient's tangents of the kept cycle are
-            computed: "sensitivity" (ROS34PW2 only, its default: `jaxengine.sensitivity`,
-            the tangents carried beside the state) or "forward_mode" (`jax.jvp` through
-            the solver, `diffrax.ForwardMode`; the default of the other solvers). None:
-            the solver's default (`tangent_pass_of`).
+            computed: "sensitivity" (`jaxengine.sensitivity`: ROS34PW2 steps carrying
+            the tangents beside the state, their error controlled; whatever the solver)
+            or "forward_mode" (`jax.jvp` through the solver, `diffrax.ForwardMode`, the
+            step control on the state alone). None: "sensitivity" (`tangent_pass_of`).
     """
 
     rtol: float = eqx.field(static=True, default=1e-6)
@@ -233,13 +233,9 @@ TANGENT_PASSES = ("sensitivity", "forward_mode")
 
 def tangent_pass_of(numerics: Numerics) -> str:
     """The periodic gradient's tangent pass: `numerics.tangent_pass`, or by default
-    "sensitivity" for ROS34PW2 and "forward_mode" for the others. The sensitivity pass
-    differentiates ROS34PW2's steps; with another solver's orbit it was measured 5 % off
-    central differences at 1200 rpm / 40 N m (docs/performance.md), so it is ROS34PW2's
-    alone."""
-    if numerics.tangent_pass is not None:
-        return numerics.tangent_pass
-    return "sensitivity" if numerics.solver == "ros34pw2" else "forward_mode"
+    "sensitivity" (ROS34PW2 steps carrying the tangents, their error controlled with the
+    state's; whatever solver found the orbit)."""
+    return "sensitivity" if numerics.tangent_pass is None else numerics.tangent_pass
 
 
 def _solver(name: str, layout: Layout, jacobian_age: int = 1):
@@ -450,10 +446,10 @@ def simulate(
             beyond it are recomputed more than once. More costs memory (~0.3 kB each for
             the rigid coupled model).
         tangent_pass: periodic runs: how `jax.grad` gets the kept cycle's tangents:
-            "sensitivity" (solver="ros34pw2" only, its default: ROS34PW2 steps carrying
-            them beside the state, `jaxengine.sensitivity`) or "forward_mode" (`jax.jvp`
-            through the solver; the default of Rodas4 and Kvaerno5, which take it at
-            1e-2 of the tolerance). docs/performance.md compares them.
+            "sensitivity" (the default, whatever the solver: ROS34PW2 steps carrying
+            them beside the state with their error controlled, `jaxengine.sensitivity`)
+            or "forward_mode" (`jax.jvp` through the solver, at 1e-2 of the tolerance).
+            docs/performance.md compares them.
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
@@ -485,11 +481,6 @@ def simulate(
         raise ValueError(f"checkpoints={checkpoints!r}: allowed None or integers >= 1")
     if tangent_pass is not None and tangent_pass not in TANGENT_PASSES:
         raise ValueError(f"tangent_pass={tangent_pass!r}: allowed None or {TANGENT_PASSES}")
-    if tangent_pass == "sensitivity" and solver != "ros34pw2":
-        raise ValueError(
-            f"tangent_pass='sensitivity': only with solver='ros34pw2'; allowed None or "
-            f"'forward_mode' with solver={solver!r}"
-        )
     if jacobian_age != 1 and solver != "ros34pw2":
         raise ValueError(
             f"jacobian_age={jacobian_age}: only solver='ros34pw2' keeps a Jacobian; "

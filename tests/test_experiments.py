@@ -150,8 +150,9 @@ def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep(solver):
     program), against central differences of the committed crank-offset sweep (+-1.25 mm).
     Before session 8 the 1200 / 20 member came out 5.7e5 J/m (tangents at the primal
     tolerance) or 1.3e14 J/m (reverse pass); docs/validation.md, "Wrong gradients at 1200 rpm".
-    Rodas4's tangents run at 100x its tolerance, ROS34PW2's (Jacobian held constant in the
-    derivative) at its own. About 6 and 3.5 minutes on 2 cores."""
+    Both take the default tangent pass, ROS34PW2 steps with the tangents' error controlled
+    (`jaxengine.sensitivity`); without that control, from Rodas4's orbit, the 1200 / 40
+    member came out -20.53 (the 40.001 N m neighbour -3316, docs/performance.md)."""
     import jax.numpy as jnp
 
     import jaxengine as je

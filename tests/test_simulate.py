@@ -243,16 +243,15 @@ def test_bad_checkpoints_are_rejected(engine, foundation):
 def test_bad_tangent_pass_is_rejected(engine, foundation):
     with pytest.raises(ValueError, match="tangent_pass='reverse': allowed"):
         je.simulate(engine, tangent_pass="reverse", **foundation)
-    with pytest.raises(ValueError, match="only with solver='ros34pw2'"):
-        je.simulate(engine, tangent_pass="sensitivity", **foundation)
 
 
 def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
     """The periodic orbit's gradient with its tangents carried by `jaxengine.sensitivity`
-    (ROS34PW2's default) and by `jax.jvp` through ROS34PW2 itself: the same derivative of the same
-    method, on step sequences that differ only by rounding (the sensitivity pass counts
-    the crank angle from the cycle's start)."""
-    settings = {**foundation, "solver": "ros34pw2", "rtol": 1e-7, "atol": 1e-7}
+    (the default: ROS34PW2 steps, their error controlled) and by `jax.jvp` through the
+    primal solver (Rodas4, its tangents at 1e-2 of the tolerance): two discretisations
+    of the same derivative, the first with its tangents held to rtol / TANGENT_WEIGHT =
+    1e-5 (2.6e-5 apart measured)."""
+    settings = {**foundation, "rtol": 1e-7, "atol": 1e-7}
 
     def mean_speed(x, tangent_pass):
         e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
@@ -262,7 +261,7 @@ def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
     carried = jax.grad(mean_speed)(_GRADIENT_POINT, "sensitivity")
     through = jax.grad(mean_speed)(_GRADIENT_POINT, "forward_mode")
     assert np.all(np.isfinite(carried)) and np.all(np.abs(carried) > 0.0)
-    np.testing.assert_allclose(carried, through, rtol=1e-6)
+    np.testing.assert_allclose(carried, through, rtol=1e-4)
 
 
 def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
