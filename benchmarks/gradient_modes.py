@@ -17,12 +17,18 @@ parameters of `scipy_baseline.GRADIENT_PARAMS`:
 Each is timed on its first call (compile + run) and as the fastest of three more, beside
 the forward cycle; the JSON (--json) records the gradients and their largest relative
 difference from reverse mode.
+
+With `--sensitivity-ladder 3e-5:0.01,1e-5:0.01` (rtol:tangent weight pairs) it times
+instead the forward cycle and the forward sensitivities at each pair and gives the
+sensitivities' largest relative error against the `reference` gradient of a
+gradient_ladder.py JSON (`--reference`, default its committed ROS34PW2 run at rtol 1e-8).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import time
 
 import diffrax
@@ -45,6 +51,7 @@ from jaxengine.sensitivity import solve_with_sensitivities
 
 REPEATS = 3
 MAX_STEPS = 20_000
+REFERENCE = pathlib.Path(__file__).parent / "results" / "gradient_ladder_ros34pw2.json"
 
 
 def _cycle_args(engine, x):
@@ -63,7 +70,7 @@ def friction(engine, x, y0, rtol, adjoint):
     return total_friction(layout, sol.ys[-1]), steps
 
 
-def sensitivity_gradient(engine, x, y0, rtol):
+def sensitivity_gradient(engine, x, y0, rtol, tangent_weight=TANGENT_WEIGHT):
     """(total friction, its gradient w.r.t. x, steps) by forward sensitivities."""
     keys = list(x)
     directions = {k: jnp.eye(len(keys))[i] for i, k in enumerate(keys)}
@@ -82,7 +89,7 @@ def sensitivity_gradient(engine, x, y0, rtol):
         controller=S.step_controller(S.Numerics(rtol=rtol, atol=rtol)),
         max_steps=MAX_STEPS,
         active=tuple(range(1 + layout.n_periodic)),
-        tangent_weight=TANGENT_WEIGHT,
+        tangent_weight=tangent_weight,
     )
     # the loss reads the energy scales of the layout, which move with the design too
     _, d_layout = jax.vmap(
@@ -109,16 +116,64 @@ def _timed(f, *args) -> tuple:
     return out, first, min(warm)
 
 
+def sensitivity_ladder(engine, x, y0, pairs, reference) -> list[dict]:
+    """Forward cycle and forward sensitivities at each (rtol, tangent weight): warm
+    times, steps, and the sensitivities' largest relative error against `reference`."""
+    rows, adjoint = [], diffrax.RecursiveCheckpointAdjoint()
+    for rtol, weight in pairs:
+        forward = jax.jit(lambda x, y, rtol=rtol: friction(engine, x, y, rtol, adjoint))
+        carried = jax.jit(
+            lambda x, y, rtol=rtol, w=weight: sensitivity_gradient(engine, x, y, rtol, w)
+        )
+        (_, forward_steps), _, forward_s = _timed(forward, x, y0)
+        (_, g, steps), first, warm = _timed(carried, x, y0)
+        errors = {k: abs(float(g[k]) / reference[k] - 1.0) for k in reference}
+        worst = max(errors, key=errors.get)
+        rows.append(
+            {
+                "rtol": rtol,
+                "tangent_weight": weight,
+                "forward_s": round(forward_s, 3),
+                "forward_steps": int(forward_steps),
+                "sensitivities_s": round(warm, 3),
+                "sensitivities_first_call_s": round(first, 1),
+                "sensitivities_steps": int(steps),
+                "over_forward_cycle": round(warm / forward_s, 2),
+                "max_relative_error": errors[worst],
+                "worst_parameter": worst,
+            }
+        )
+        print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rtol", type=float, default=3e-6)
     parser.add_argument("--json", default=None, help="also write the table to this file")
+    parser.add_argument("--sensitivity-ladder", default=None, help='"rtol:weight,..."')
+    parser.add_argument("--reference", default=str(REFERENCE))
     options = parser.parse_args()
     rtol = options.rtol
     engine = je.presets.ricardo_e6()
     _, layout = S.setup(engine, MECHANISM, DRIVE)
     y0 = start_state(engine, layout, None)
     x = _gradient_values(engine)
+    if options.sensitivity_ladder:
+        pairs = [
+            tuple(float(v) for v in p.split(":")) for p in options.sensitivity_ladder.split(",")
+        ]
+        with open(options.reference) as f:
+            reference = json.load(f)["reference"]["gradient"]
+        rows = sensitivity_ladder(engine, x, y0, pairs, reference)
+        if options.json:
+            with open(options.json, "w") as f:
+                json.dump(
+                    {"machine": machine(), "reference": options.reference, "rows": rows},
+                    f,
+                    indent=2,
+                )
+        return
     reverse = S.reverse_adjoint(S.Numerics(max_steps=MAX_STEPS, checkpoints=GRADIENT_CHECKPOINTS))
     programs = {
         "forward cycle": jax.jit(lambda x, y: friction(engine, x, y, rtol, reverse)),
