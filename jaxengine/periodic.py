@@ -259,8 +259,8 @@ def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p, ba
     (1 where p = 0), so that the tangents' tolerance is relative whatever the unit. NaN
     where the pass fails (a gradient must not come out finite and wrong)."""
     n_z = z.shape[0]
-    p_scale = jnp.where(p == 0, 1.0, jnp.abs(p))
-    scale = jnp.concatenate([jnp.ones(n_z, p.dtype), p_scale])
+    scale = jnp.concatenate([jnp.ones(n_z, p.dtype), jnp.where(p == 0, 1.0, jnp.abs(p))])
+    scaled = basis * scale[:, None]  # the rows along z unchanged
 
     def build(inputs):
         z, p = inputs
@@ -276,7 +276,7 @@ def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p, ba
         vector_field_from_start,
         build,
         (z, p),
-        (basis[:, :n_z], basis[:, n_z:] * p_scale),
+        (scaled[:, :n_z], scaled[:, n_z:]),
         span=CYCLE,
         save_ts=save_offsets(numerics),
         controller=step_controller(numerics),
@@ -284,7 +284,7 @@ def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p, ba
         active=tuple(range(1 + layout.n_periodic)),
         tangent_weight=TANGENT_WEIGHT,
     )
-    d_f = jax.vmap(layout.periodic_part)(dys[:, -1]) - basis[:, :n_z]
+    d_f = jax.vmap(layout.periodic_part)(dys[:, -1]) - scaled[:, :n_z]
     dys, d_f = dys / scale[:, None, None], d_f / scale[:, None]
     ok = sol.result == diffrax.RESULTS.successful
     return jnp.where(ok, dys, jnp.nan), jnp.where(ok, d_f, jnp.nan)

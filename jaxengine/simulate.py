@@ -265,13 +265,9 @@ def save_offsets(numerics: Numerics) -> jax.Array:
     return CYCLE * jnp.arange(numerics.n_save) / numerics.n_save
 
 
-def step_controller(numerics: Numerics, norm=None) -> diffrax.PIDController:
-    """The cycle's step-size controller (PI) at the tolerances of numerics; `norm` of the
-    scaled error (None: diffrax's RMS over the state)."""
-    options = {} if norm is None else {"norm": norm}
-    return diffrax.PIDController(
-        rtol=numerics.rtol, atol=numerics.atol, pcoeff=0.3, icoeff=0.4, **options
-    )
+def step_controller(numerics: Numerics) -> diffrax.PIDController:
+    """The cycle's step-size controller (PI) at the tolerances of numerics."""
+    return diffrax.PIDController(rtol=numerics.rtol, atol=numerics.atol, pcoeff=0.3, icoeff=0.4)
 
 
 def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
