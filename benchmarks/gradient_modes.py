@@ -12,7 +12,9 @@ parameters of `scipy_baseline.GRADIENT_PARAMS`:
 - reverse mode, `jax.grad` with `scipy_baseline.GRADIENT_CHECKPOINTS` stored states;
 - forward mode through the solve, `jax.jacfwd` with `diffrax.ForwardMode`;
 - forward sensitivities, `sensitivity.solve_with_sensitivities` (14 directions, their
-  error controlled as in the periodic gradient's pass, `periodic.TANGENT_WEIGHT`).
+  error controlled as in the periodic gradient's pass, `periodic.TANGENT_WEIGHT`);
+- the discrete adjoint, `jax.grad` through `adjoint.solve_with_adjoint` (what
+  `je.simulate(adjoint="discrete")` runs), beside its own forward solve.
 
 Each is timed on its first call (compile + run) and as the fastest of three more, beside
 the forward cycle; the JSON (--json) records the gradients and their largest relative
@@ -34,6 +36,7 @@ import time
 import diffrax
 import jax
 import jax.numpy as jnp
+import numpy as np
 from scipy_baseline import (
     DRIVE,
     GRADIENT_CHECKPOINTS,
@@ -46,6 +49,7 @@ from scipy_baseline import (
 )
 
 import jaxengine as je
+from jaxengine.adjoint import solve_with_adjoint
 from jaxengine.periodic import TANGENT_WEIGHT
 from jaxengine.sensitivity import solve_with_sensitivities
 
@@ -68,6 +72,21 @@ def friction(engine, x, y0, rtol, adjoint):
     sol = S.integrate_cycle(eng, model, layout, numerics, y0, save_grid=False, adjoint=adjoint)
     steps = sol.stats["num_accepted_steps"] + sol.stats["num_rejected_steps"]
     return total_friction(layout, sol.ys[-1]), steps
+
+
+def adjoint_friction(engine, x, y0, rtol):
+    """(total friction, steps) of one cycle from y0 by `adjoint.solve_with_adjoint`."""
+    eng, model, layout, phi0 = _cycle_args(engine, x)
+    _, y1, accepted, rejected, _ = solve_with_adjoint(
+        (y0, (eng, model, layout, phi0)),
+        S.vector_field_from_start,
+        S.CYCLE,
+        np.zeros(0),
+        S.step_controller(S.Numerics(rtol=rtol, atol=rtol)),
+        MAX_STEPS,
+        tuple(range(1 + layout.n_periodic)),
+    )
+    return total_friction(layout, y1), accepted + rejected
 
 
 def sensitivity_gradient(engine, x, y0, rtol, tangent_weight=TANGENT_WEIGHT):
@@ -182,12 +201,16 @@ def main() -> None:
             jax.jacfwd(lambda x, y: friction(engine, x, y, rtol, diffrax.ForwardMode())[0])
         ),
         "forward sensitivities": jax.jit(lambda x, y: sensitivity_gradient(engine, x, y, rtol)),
+        "discrete adjoint, its forward solve": jax.jit(
+            lambda x, y: adjoint_friction(engine, x, y, rtol)
+        ),
+        "discrete adjoint": jax.jit(jax.grad(lambda x, y: adjoint_friction(engine, x, y, rtol)[0])),
     }
     rows, gradients = {}, {}
     for name, program in programs.items():
         out, first, warm = _timed(program, x, y0)
         rows[name] = {"first_call_s (compile + run)": round(first, 1), "warm_s": round(warm, 3)}
-        if name == "forward cycle":
+        if name in ("forward cycle", "discrete adjoint, its forward solve"):
             rows[name]["steps"] = int(out[1])
         elif name == "forward sensitivities":
             gradients[name] = out[1]
@@ -203,6 +226,10 @@ def main() -> None:
             abs(float(g[k]) / float(reference[k]) - 1.0) for k in reference
         )
         rows[name]["gradient"] = {k: float(v) for k, v in g.items()}
+    own = rows["discrete adjoint, its forward solve"]["warm_s"]
+    rows["discrete adjoint"]["over_its_forward_solve"] = round(
+        rows["discrete adjoint"]["warm_s"] / own, 2
+    )
     print(f"rtol {rtol:g}; s warm (first call), x the forward cycle:")
     for name, row in rows.items():
         ratio = row.get("over_forward_cycle", 1.0)

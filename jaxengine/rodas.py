@@ -116,7 +116,14 @@ def linearise(field, t0, y0, active=None):
     return f0, jac, tangents[-1]
 
 
-def rosenbrock_stages(field, t0, y0, h, f0, jac, f_t, gamma, argument, coupling, nodes, d_ft):
+def iteration_matrix_lu(hg, jac):
+    """LU factors of I - hg J (`jax.scipy.linalg.lu_factor`)."""
+    return jsl.lu_factor(jnp.eye(jac.shape[0], dtype=jac.dtype) - hg * jac)
+
+
+def rosenbrock_stages(
+    field, t0, y0, h, f0, jac, f_t, gamma, argument, coupling, nodes, d_ft, lu=None
+):
     """The stages of one Rosenbrock(-W) step in Hairer & Wanner's transformed variables
     (Solving ODEs II, Sec. IV.7, eq. 7.25), for i = 1..s:
 
@@ -128,9 +135,9 @@ def rosenbrock_stages(field, t0, y0, h, f0, jac, f_t, gamma, argument, coupling,
     Returns k, (s, n). The equations are multiplied through by h gamma so that nothing
     divides by h: a zero-length step (what a finished member of a vmapped batch takes)
     gives k = 0, y1 = y0 and finite derivatives, not inf/NaN that would leak into the
-    batch's cotangents."""
+    batch's cotangents. lu: `iteration_matrix_lu(h gamma, jac)` where the caller has it."""
     hg = h * gamma
-    lu = jsl.lu_factor(jnp.eye(y0.size, dtype=y0.dtype) - hg * jac)
+    lu = iteration_matrix_lu(hg, jac) if lu is None else lu
     argument, coupling = jnp.asarray(argument), jnp.asarray(coupling)
     nodes, d = jnp.asarray(nodes), jnp.asarray(d_ft)
 

@@ -85,6 +85,14 @@ ERROR = (_B - _B_EMBEDDED) @ _G_INV  # y1 - y1^ = ERROR @ u
 DENSE = _DENSE_K.T @ _G_INV  # (3, 4): y(theta) = y0 + sum_m theta^(m+1) DENSE[m] @ u
 
 
+def stages(field, t0, y0, h, f0, jac, f_t, lu=None):
+    """ROS34PW2's stages u (4, n) of one step with the matrix W = jac
+    (`rodas.rosenbrock_stages` with this method's tables)."""
+    return rosenbrock_stages(
+        field, t0, y0, h, f0, jac, f_t, GAMMA, STAGE_ARGUMENT, COUPLING, NODES, D_FT, lu=lu
+    )
+
+
 class RoswInterpolation(diffrax.AbstractLocalInterpolation):
     """ROS34PW2's order-3 dense output over one step [t0, t1]."""
 
@@ -170,9 +178,7 @@ class Ros34PW2(diffrax.AbstractAdaptiveSolver):
             )
             new_state = (jac, f_t, jnp.where(refresh, 1, age + 1).astype(jnp.int32))
 
-        us = rosenbrock_stages(
-            field, t0, y0, t1 - t0, f0, jac, f_t, GAMMA, STAGE_ARGUMENT, COUPLING, NODES, D_FT
-        )
+        us = stages(field, t0, y0, t1 - t0, f0, jac, f_t)
         y1 = y0 + jnp.asarray(SOLUTION) @ us
         y_error = jnp.asarray(ERROR) @ us
         dense_info = dict(y0=y0, q=jnp.asarray(DENSE) @ us)

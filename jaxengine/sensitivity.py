@@ -50,7 +50,7 @@ from jax.extend import core as jcore
 
 from . import rosw
 from .narrow import narrowed
-from .rodas import linearise, rosenbrock_stages
+from .rodas import linearise
 
 
 class SensitivityInterpolation(diffrax.AbstractLocalInterpolation):
@@ -126,20 +126,7 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
 
         def stages(y, live_values):
             a = with_live(live_values)
-            return rosenbrock_stages(
-                lambda t, z: field(t, z, a),
-                t0,
-                y,
-                h,
-                field(t0, y, a),
-                jac,
-                f_t,
-                rosw.GAMMA,
-                rosw.STAGE_ARGUMENT,
-                rosw.COUPLING,
-                rosw.NODES,
-                rosw.D_FT,
-            )
+            return rosw.stages(lambda t, z: field(t, z, a), t0, y, h, field(t0, y, a), jac, f_t)
 
         live_values = tuple(leaves[i] for i in live)
         live_tangents = tuple(args_tangents[i] for i in live)

@@ -51,6 +51,11 @@ class Numerics(eqx.Module):
             "sensitivity", 1e-2 for "forward_mode" (`periodic`: why).
         checkpoints: solver states a reverse-mode derivative of a transient cycle keeps
             (`reverse_adjoint`; None: diffrax's default).
+        adjoint: how reverse mode differentiates a transient cycle: "checkpoint"
+            (diffrax's `RecursiveCheckpointAdjoint` through the solver's loop) or
+            "discrete" (ros34pw2 with jacobian_age 1 only: `jaxengine.adjoint`, the
+            step map's transpose with the stages recomputed in vmapped chunks; no
+            forward mode through it).
         tangent_pass: how the periodic gradient's tangents of the kept cycle are
             computed: "sensitivity" (`jaxengine.sensitivity`: ROS34PW2 steps carrying
             the tangents beside the state, their error controlled; whatever the solver)
@@ -69,6 +74,7 @@ class Numerics(eqx.Module):
     jacobian_age: int = eqx.field(static=True, default=1)
     tangent_tol_ratio: float | None = eqx.field(static=True, default=None)
     checkpoints: int | None = eqx.field(static=True, default=None)
+    adjoint: str = eqx.field(static=True, default="checkpoint")
     tangent_pass: str | None = eqx.field(static=True, default=None)
 
 
@@ -229,6 +235,7 @@ def vector_field(phi, y, args):
 
 SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
 TANGENT_PASSES = ("sensitivity", "forward_mode")
+ADJOINTS = ("checkpoint", "discrete")
 
 
 def tangent_pass_of(numerics: Numerics) -> str:
@@ -344,9 +351,29 @@ def reverse_adjoint(numerics: Numerics) -> diffrax.RecursiveCheckpointAdjoint:
 def _transient_cycle(engine, mechanism, drive, numerics, y0):
     """One cycle from y0 (saving the output grid). Returns (grid + final states, code, steps)."""
     model, layout = setup(engine, mechanism, drive)
+    if numerics.adjoint == "discrete":
+        return _transient_cycle_discrete_adjoint(engine, model, layout, numerics, y0)
     adjoint = reverse_adjoint(numerics)
     sol = integrate_cycle(engine, model, layout, numerics, y0, save_grid=True, adjoint=adjoint)
     return sol.ys, sol.result, sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
+
+
+def _transient_cycle_discrete_adjoint(engine, model, layout, numerics, y0):
+    """`_transient_cycle` by `adjoint.solve_with_adjoint` (ROS34PW2, crank angle counted
+    from the cycle's start)."""
+    from .adjoint import solve_with_adjoint
+
+    inputs = (y0, (engine, model, layout, cycle_start(engine)))
+    ys, y1, n_acc, n_rej, result = solve_with_adjoint(
+        inputs,
+        vector_field_from_start,
+        CYCLE,
+        CYCLE * np.arange(numerics.n_save) / numerics.n_save,
+        step_controller(numerics),
+        numerics.max_steps,
+        tuple(range(1 + layout.n_periodic)),
+    )
+    return jnp.concatenate([ys, y1[None]]), result, n_acc, n_rej
 
 
 @eqx.filter_jit
@@ -398,6 +425,7 @@ def simulate(
     solver: str = "rodas4",
     jacobian_age: int = 1,
     checkpoints: int | None = None,
+    adjoint: str = "checkpoint",
     tangent_pass: str | None = None,
     progress=None,
     throw: bool = True,
@@ -441,6 +469,10 @@ def simulate(
             stores per cycle (`reverse_adjoint`; None: diffrax's default, 199); steps
             beyond it are recomputed more than once. More costs memory (~0.3 kB each for
             the rigid coupled model).
+        adjoint: transient cycles: how `jax.grad` differentiates them: "checkpoint"
+            (diffrax's checkpointed reverse pass through the solver, the default) or
+            "discrete" (solver "ros34pw2" only: the discrete adjoint of its steps,
+            `jaxengine.adjoint`, ~2x faster; `jax.jvp` through it is not defined).
         tangent_pass: periodic runs: how `jax.grad` gets the kept cycle's tangents:
             "sensitivity" (the default, whatever the solver: ROS34PW2 steps carrying
             them beside the state with their error controlled, `jaxengine.sensitivity`)
@@ -475,6 +507,13 @@ def simulate(
         raise ValueError(f"jacobian_age={jacobian_age!r}: allowed integers >= 1")
     if checkpoints is not None and not (isinstance(checkpoints, int) and checkpoints >= 1):
         raise ValueError(f"checkpoints={checkpoints!r}: allowed None or integers >= 1")
+    if adjoint not in ADJOINTS:
+        raise ValueError(f"adjoint={adjoint!r}: allowed {ADJOINTS}")
+    if adjoint == "discrete" and (solver != "ros34pw2" or jacobian_age != 1):
+        raise ValueError(
+            f"adjoint='discrete': allowed with solver='ros34pw2' and jacobian_age=1 only, "
+            f"not solver={solver!r}, jacobian_age={jacobian_age}"
+        )
     if tangent_pass is not None and tangent_pass not in TANGENT_PASSES:
         raise ValueError(f"tangent_pass={tangent_pass!r}: allowed None or {TANGENT_PASSES}")
     if jacobian_age != 1 and solver != "ros34pw2":
@@ -493,6 +532,7 @@ def simulate(
         solver=solver,
         jacobian_age=jacobian_age,
         checkpoints=checkpoints,
+        adjoint=adjoint,
         tangent_pass=tangent_pass,
     )
     if drive not in model_lib.DRIVES:
