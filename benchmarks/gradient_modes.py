@@ -36,7 +36,6 @@ import time
 import diffrax
 import jax
 import jax.numpy as jnp
-import numpy as np
 from scipy_baseline import (
     DRIVE,
     GRADIENT_CHECKPOINTS,
@@ -49,7 +48,6 @@ from scipy_baseline import (
 )
 
 import jaxengine as je
-from jaxengine.adjoint import solve_with_adjoint
 from jaxengine.periodic import TANGENT_WEIGHT
 from jaxengine.sensitivity import solve_with_sensitivities
 
@@ -75,16 +73,11 @@ def friction(engine, x, y0, rtol, adjoint):
 
 
 def adjoint_friction(engine, x, y0, rtol):
-    """(total friction, steps) of one cycle from y0 by `adjoint.solve_with_adjoint`."""
-    eng, model, layout, phi0 = _cycle_args(engine, x)
-    _, y1, accepted, rejected, _ = solve_with_adjoint(
-        (y0, (eng, model, layout, phi0)),
-        S.vector_field_from_start,
-        S.CYCLE,
-        np.zeros(0),
-        S.step_controller(S.Numerics(rtol=rtol, atol=rtol)),
-        MAX_STEPS,
-        tuple(range(1 + layout.n_periodic)),
+    """(total friction, steps) of one cycle from y0 by `simulate.integrate_cycle_by_adjoint`."""
+    eng, model, layout, _ = _cycle_args(engine, x)
+    numerics = S.Numerics(rtol=rtol, atol=rtol, max_steps=MAX_STEPS, solver="ros34pw2")
+    _, y1, accepted, rejected, _ = S.integrate_cycle_by_adjoint(
+        eng, model, layout, numerics, y0, save_grid=False
     )
     return total_friction(layout, y1), accepted + rejected
 

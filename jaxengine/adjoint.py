@@ -122,8 +122,8 @@ def _fwd(perturbed, inputs, field, span, save_ts, controller, max_steps, active)
     return _outputs(sol), (step_ts, step_ys, sol.stats["num_accepted_steps"])
 
 
-def _dense_cotangents(save_ts, step_ts, n_steps, ys_bar, max_steps):
-    """Cotangents of each step's start state (max_steps, n) and stages (max_steps, s, n)
+def _dense_cotangents(save_ts, step_ts, n_steps, ys_bar, length):
+    """Cotangents of each step's start state (length, n) and stages (length, s, n)
     from those of the states interpolated at save_ts: y(theta) = y0 + sum_m theta^(m+1)
     DENSE[m] @ u over the step holding the save time."""
     ends = jnp.where(jnp.arange(step_ts.size) <= n_steps, step_ts, jnp.inf)
@@ -131,8 +131,8 @@ def _dense_cotangents(save_ts, step_ts, n_steps, ys_bar, max_steps):
     h = ends[k + 1] - ends[k]
     theta = (save_ts - ends[k]) / jnp.where(h == 0, 1.0, h)
     weights = jnp.stack([theta, theta**2, theta**3], axis=-1) @ jnp.asarray(rosw.DENSE)
-    y_bar = jax.ops.segment_sum(ys_bar, k, num_segments=max_steps)
-    u_bar = jax.ops.segment_sum(weights[:, :, None] * ys_bar[:, None, :], k, max_steps)
+    y_bar = jax.ops.segment_sum(ys_bar, k, num_segments=length)
+    u_bar = jax.ops.segment_sum(weights[:, :, None] * ys_bar[:, None, :], k, length)
     return y_bar, u_bar
 
 
@@ -146,18 +146,15 @@ def _bwd(
     n = y0.size
     ys_bar = jnp.zeros((len(save_ts), n), y0.dtype) if ys_bar is None else ys_bar
     y1_bar = jnp.zeros((n,), y0.dtype) if y1_bar is None else y1_bar
-    dense_y_bar, dense_u_bar = _dense_cotangents(
-        jnp.asarray(save_ts), step_ts, n_steps, ys_bar, max_steps
-    )
     # padded to whole chunks; a step past the last is a zero step from the last one's start
     length = -(-max_steps // CHUNK) * CHUNK
+    dense_y_bar, dense_u_bar = _dense_cotangents(
+        jnp.asarray(save_ts), step_ts, n_steps, ys_bar, length
+    )
     j = jnp.arange(length)
     last = jnp.minimum(j, n_steps - 1)
     hs = jnp.where(j < n_steps, step_ts[last + 1] - step_ts[last], 0.0)
     starts, states = step_ts[last], step_ys[last]
-    pad = [(0, length - max_steps)]
-    dense_y_bar = jnp.pad(dense_y_bar, pad + [(0, 0)])
-    dense_u_bar = jnp.pad(dense_u_bar, pad + [(0, 0), (0, 0)])
     a = jnp.asarray(rosw.STAGE_ARGUMENT)
     c = jnp.asarray(rosw.COUPLING)
     m = jnp.asarray(rosw.SOLUTION)

@@ -358,20 +358,28 @@ def _transient_cycle(engine, mechanism, drive, numerics, y0):
     return sol.ys, sol.result, sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
 
 
-def _transient_cycle_discrete_adjoint(engine, model, layout, numerics, y0):
-    """`_transient_cycle` by `adjoint.solve_with_adjoint` (ROS34PW2, crank angle counted
-    from the cycle's start)."""
+def integrate_cycle_by_adjoint(engine, model, layout, numerics, y0, *, save_grid):
+    """`integrate_cycle` by `adjoint.solve_with_adjoint` (ROS34PW2, its reverse mode the
+    discrete adjoint; crank angle counted from the cycle's start). Returns (grid states
+    (n_save or 0, n), final state, accepted steps, rejected steps, result)."""
     from .adjoint import solve_with_adjoint
 
-    inputs = (y0, (engine, model, layout, cycle_start(engine)))
-    ys, y1, n_acc, n_rej, result = solve_with_adjoint(
-        inputs,
+    offsets = CYCLE * np.arange(numerics.n_save) / numerics.n_save if save_grid else np.zeros(0)
+    return solve_with_adjoint(
+        (y0, (engine, model, layout, cycle_start(engine))),
         vector_field_from_start,
         CYCLE,
-        CYCLE * np.arange(numerics.n_save) / numerics.n_save,
+        offsets,
         step_controller(numerics),
         numerics.max_steps,
         tuple(range(1 + layout.n_periodic)),
+    )
+
+
+def _transient_cycle_discrete_adjoint(engine, model, layout, numerics, y0):
+    """`_transient_cycle` by `integrate_cycle_by_adjoint`."""
+    ys, y1, n_acc, n_rej, result = integrate_cycle_by_adjoint(
+        engine, model, layout, numerics, y0, save_grid=True
     )
     return jnp.concatenate([ys, y1[None]]), result, n_acc, n_rej
 
