@@ -3,7 +3,18 @@
 Public names only; API.md is the promise they make.
 """
 
-import jax
+import os
+
+# XLA's new CPU fusion emitters (the default of the pinned jaxlib 0.10.2) compile this
+# package's scalar-heavy vector fields 1.6-1.7x slower than the classic ones and run them
+# no faster (docs/performance.md, "Compile time"). XLA reads XLA_FLAGS when JAX creates
+# its CPU client, so this holds where jaxengine is imported before the first computation;
+# a user's own setting of the flag wins.
+_EMITTERS = "xla_cpu_use_fusion_emitters"
+if _EMITTERS not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --{_EMITTERS}=false".strip()
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

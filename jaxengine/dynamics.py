@@ -107,8 +107,10 @@ def named(mechanism: Mechanism, v: jax.Array) -> dict:
     modal part as `modes` and the rod's elastic part as `rod` (empty when rigid), its
     stretch also as `rod_stretch` (0 when rigid). No deflections: see `unpack`."""
     values = dict.fromkeys(ALL_COORDINATES, jnp.zeros((), v.dtype))
-    for i, name in enumerate(mechanism.coordinates[: mechanism.n_rigid]):
-        values[name] = v[i]
+    rigid = mechanism.coordinates[: mechanism.n_rigid]
+    # one unstack, not a slice and squeeze per entry: this runs under up to three nested
+    # derivatives in the vector field's Jacobian, where every equation costs trace time
+    values.update(zip(rigid, jnp.unstack(v[: len(rigid)]), strict=True))
     values["modes"] = v[mechanism.crank_slice]
     values["rod"] = v[mechanism.rod_slice]
     values["rod_stretch"] = values["rod"][0] if mechanism.elastic_rod else jnp.zeros((), v.dtype)
@@ -126,9 +128,12 @@ def unpack(mechanism: Mechanism, q: jax.Array, crank: CrankModes | None = None) 
         if crank is None:
             raise ValueError("an elastic crank needs its CrankModes (model.crank)")
         body = crank.shapes @ values["modes"]  # (5, 6): body-frame deflection per node
-        turn = jax.vmap(lambda v: _rot(values["phi"], v))
-        values["elastic_xy"] = turn(body[:, 0:2])
-        values["elastic_tilt"] = turn(body[:, 3:5])
+        cos, sin = jnp.cos(values["phi"]), jnp.sin(values["phi"])
+        rotation = jnp.stack([jnp.stack([cos, -sin]), jnp.stack([sin, cos])])
+        # displacements and tilts turned by phi together: (5, 2 kinds, 2) @ R^T
+        turned = jnp.stack([body[:, 0:2], body[:, 3:5]], axis=1) @ rotation.T
+        values["elastic_xy"] = turned[:, 0]
+        values["elastic_tilt"] = turned[:, 1]
         values["elastic_twist"] = body[:, 5]
     else:
         values["elastic_xy"] = jnp.zeros((5, 2), q.dtype)
@@ -190,28 +195,44 @@ def rod_chord(engine: Engine, c: dict) -> jax.Array:
     return engine.geometry.conrod_length + c["rod_stretch"]
 
 
-def gudgeon_pin(engine: Engine, c: dict) -> jax.Array:
-    """Gudgeon pin centre (x, y), m: x from the piston's lateral position and pin offset,
-    y from the rod constraint |pin - crankpin| = chord (closed form, upper branch)."""
+def rod_ends(engine: Engine, c: dict) -> tuple[jax.Array, jax.Array]:
+    """(crankpin, gudgeon pin) centres (x, y) [m]: the pin's x from the piston's lateral
+    position and pin offset, its y from the rod constraint |pin - crankpin| = chord
+    (closed form, upper branch). Both at once: callers that need both (the rod's angle,
+    the mass centres) evaluate the crankpin once."""
     g = engine.geometry
     cp = crankpin(engine, c)
     x_pin = c["lateral"] + g.pin_offset
     dx = x_pin - cp[0]
-    return jnp.stack([x_pin, cp[1] + jnp.sqrt(rod_chord(engine, c) ** 2 - dx**2)])
+    return cp, jnp.stack([x_pin, cp[1] + jnp.sqrt(rod_chord(engine, c) ** 2 - dx**2)])
+
+
+def gudgeon_pin(engine: Engine, c: dict) -> jax.Array:
+    """Gudgeon pin centre (x, y), m (`rod_ends`)."""
+    return rod_ends(engine, c)[1]
+
+
+def _chord_angle(cp, pin) -> jax.Array:
+    """Angle of the chord crankpin -> pin from +y, rad (positive toward -x)."""
+    d = pin - cp
+    return jnp.arctan2(-d[0], d[1])
 
 
 def conrod_angle(engine: Engine, c: dict) -> jax.Array:
     """Angle of the rod axis (big end -> small end) from +y, rad (positive toward -x)."""
-    d = gudgeon_pin(engine, c) - crankpin(engine, c)
-    return jnp.arctan2(-d[0], d[1])
+    return _chord_angle(*rod_ends(engine, c))
+
+
+def _piston_point_from_pin(engine: Engine, pin, tilt, z, x_from_axis=0.0) -> jax.Array:
+    local = jnp.stack([x_from_axis - engine.geometry.pin_offset, jnp.asarray(z)])
+    # tilt > 0 moves points above the pin toward +x: a clockwise rotation about +z
+    return pin + _rot(-tilt, local)
 
 
 def piston_point(engine: Engine, c: dict, z, x_from_axis=0.0) -> jax.Array:
     """A point of the piston at height z above the pin and x_from_axis from the piston
     axis, m. The piston rotates about the pin by `tilt` (exact rotation)."""
-    local = jnp.stack([x_from_axis - engine.geometry.pin_offset, jnp.asarray(z)])
-    # tilt > 0 moves points above the pin toward +x: a clockwise rotation about +z
-    return gudgeon_pin(engine, c) + _rot(-c["tilt"], local)
+    return _piston_point_from_pin(engine, gudgeon_pin(engine, c), c["tilt"], z, x_from_axis)
 
 
 def crank_cg(engine: Engine, c: dict) -> jax.Array:
@@ -228,14 +249,14 @@ def _point_coordinates(engine: Engine, mechanism: Mechanism, q, crank=None):
     from `_point_weights`, vertical entries marked by `_HEIGHTS`)."""
     m = engine.masses
     c = unpack(mechanism, q, crank)
-    cp, pin = crankpin(engine, c), gudgeon_pin(engine, c)
+    cp, pin = rod_ends(engine, c)
     # the rigid rod rides the chord frame: its mass centre a fixed distance from the big end
     rod_cg = cp + (m.conrod_cg_from_big_end / rod_chord(engine, c)) * (pin - cp)
-    piston_cg = piston_point(engine, c, -m.piston_cg_below_pin)
+    piston_cg = _piston_point_from_pin(engine, pin, c["tilt"], -m.piston_cg_below_pin)
     return jnp.concatenate(
         [
             rod_cg,
-            jnp.atleast_1d(conrod_angle(engine, c)),
+            jnp.atleast_1d(_chord_angle(cp, pin)),
             piston_cg,
             jnp.atleast_1d(-c["tilt"]),
             crank_cg(engine, c),
@@ -300,8 +321,8 @@ def _rod_kinetic(
         return jnp.zeros((), q.dtype)
 
     def frame(q):
-        c = unpack(mechanism, q, crank)
-        return crankpin(engine, c), conrod_angle(engine, c)
+        cp, pin = rod_ends(engine, unpack(mechanism, q, crank))
+        return cp, _chord_angle(cp, pin)
 
     (_, theta), (big_end_velocity, theta_rate) = jax.jvp(frame, (q,), (qd,))
     v = jnp.concatenate([_rot(-theta, big_end_velocity), jnp.atleast_1d(theta_rate)])
@@ -369,10 +390,18 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=
         rigid_rotor = _rotor_kinetic(engine, mechanism, q, qd, crank)
         return rigid_rotor + _rod_kinetic(engine, mechanism, q, qd, crank, rod)
 
-    d_rotor_dqd = jax.grad(rotor, argnums=1)
-    mass = mass + jax.jacfwd(d_rotor_dqd, argnums=1)(q, qd)
-    _, mixed = jax.jvp(lambda q: d_rotor_dqd(q, qd), (q,), (qd,))
-    h = h + jax.grad(rotor, argnums=0)(q, qd) - mixed
+    # dT/dq, dT/dq' and the derivatives of dT/dq' along each e_i in q' (the mass matrix)
+    # and along q' in q (the mixed term) from one traced jvp, vmapped over the n + 1
+    # directions: one copy of the rotor's kinematics in the program, not three
+    n = q.size
+    tangents_q = jnp.zeros((n + 1, n), q.dtype).at[n].set(qd)
+    tangents_qd = jnp.eye(n + 1, n, dtype=q.dtype)
+    (d_rotor_dq, _), (_, second) = jax.vmap(
+        lambda tq, tqd: jax.jvp(jax.grad(rotor, argnums=(0, 1)), (q, qd), (tq, tqd)),
+        out_axes=((None, None), 0),
+    )(tangents_q, tangents_qd)
+    mass = mass + second[:n]
+    h = h + d_rotor_dq - second[n]
     h = h - jax.grad(lambda q: strain_energy(mechanism, q, crank, rod))(q)
     return mass, h
 
@@ -396,7 +425,7 @@ def constraint_residuals(engine: Engine, mechanism: Mechanism, q) -> jax.Array:
     identically: |pin - crankpin| - chord (rod), |crankpin - axis| - r (crank throw, rigid
     crank), pin x - (lateral + pin offset)."""
     c = unpack(mechanism, q)
-    cp, pin = crankpin(engine, c), gudgeon_pin(engine, c)
+    cp, pin = rod_ends(engine, c)
     g = engine.geometry
     throw = cp - crank_axis(engine, c)
     return jnp.stack(

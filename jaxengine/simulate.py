@@ -385,6 +385,14 @@ def _transient_cycle_discrete_adjoint(engine, model, layout, numerics, y0):
 
 
 @eqx.filter_jit
+def _start(engine, mechanism, drive):
+    """(layout, initial state) of a transient run: one compiled program, not the eager
+    operations of the model's set-up (hundreds of small compilations for elastic bodies)."""
+    _, layout = setup(engine, mechanism, drive)
+    return layout, initial_state(engine, layout)
+
+
+@eqx.filter_jit
 def _assemble(engine, mechanism, drive, numerics, y0, ys, n_acc, n_rej, residual):
     model, layout = setup(engine, mechanism, drive)
     return assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics)
@@ -551,8 +559,7 @@ def simulate(
     else:
         if cycles < 1:
             raise ValueError(f"cycles={cycles}: allowed cycles >= 1")
-        _, layout = setup(engine, mechanism, drive)
-        y0 = initial_state(engine, layout)
+        layout, y0 = _start(engine, mechanism, drive)
         codes = []
         for k in range(cycles):
             if k:

@@ -142,7 +142,10 @@ def assert_vmapped_gradient_equals_single_gradients(solver):
     batched = jax.vmap(jax.grad(loss))(lams)
     single = jnp.stack([jax.grad(loss)(lam) for lam in lams])
     assert np.all(np.isfinite(np.asarray(batched)))
-    np.testing.assert_allclose(batched, single, rtol=1e-10)
+    # the batched program is other machine code than the single one: its roundings, and so
+    # the stiff member's steps at rtol 1e-8, may differ (its gradient moved by 4e-7 of
+    # itself for Rodas4, 3e-8 for ROS34PW2, on one CPU); a leaked masked step is O(1)
+    np.testing.assert_allclose(batched, single, rtol=1e-6)
 
 
 def test_vmapped_gradient_with_members_of_different_step_counts_is_finite():

@@ -278,7 +278,8 @@ def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
     few = jax.grad(mean_speed)(8.5, 8)
     default = jax.grad(mean_speed)(8.5, None)
     assert np.isfinite(float(default)) and abs(float(default)) > 0.0
-    np.testing.assert_allclose(float(few), float(default), rtol=1e-9)
+    # two programs: their recomputed steps may round differently (1.3e-9 apart on one CPU)
+    np.testing.assert_allclose(float(few), float(default), rtol=1e-7)
 
 
 def test_unknown_solver_is_rejected(engine, foundation):
