@@ -46,6 +46,11 @@ def narrowed():
         _ACTIVE[0] = previous
 
 
+def is_active() -> bool:
+    """Whether `narrowed()` is active (at trace time)."""
+    return _ACTIVE[0]
+
+
 def narrow_jvp(f, max_directions: int = 8):
     """f(*args) -> pytree of float arrays, with the narrow JVP above under `narrowed()`."""
 

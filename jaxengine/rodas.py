@@ -24,6 +24,7 @@ Order and dense output are checked against closed forms in tests/test_rodas.py.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import ClassVar
 
@@ -34,6 +35,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
+from . import narrow
 from .narrow import narrowed
 
 GAMMA = 0.25
@@ -114,6 +116,29 @@ def linearise(field, t0, y0, active=None):
         f0, tangents = jax.vmap(directional, out_axes=(None, 0))(basis_t, basis_y)
     jac = jnp.zeros((n, n), y0.dtype).at[:, index].set(tangents[:-1].T)
     return f0, jac, tangents[-1]
+
+
+def traced_once(step):
+    """Decorator for a diffrax solver's `step` method: the step runs as one jitted function.
+
+    diffrax traces a solver's step twice (the first time only for its output's structure)
+    and each program that integrates traces it again; through one jitted function every
+    trace after the first with the same static parts (solver, term, `narrowed()`) is found
+    in jit's cache. This roughly halves the tracing time of a first simulation."""
+
+    @functools.wraps(step)
+    def wrapper(solver, terms, t0, t1, y0, args, solver_state, made_jump):
+        return _jitted_step(
+            step, solver, narrow.is_active(), terms, t0, t1, y0, args, solver_state, made_jump
+        )
+
+    return wrapper
+
+
+@eqx.filter_jit
+def _jitted_step(step, solver, narrowed_when_traced, *step_args):
+    del narrowed_when_traced  # only a part of the cache key: it selects how J is traced
+    return step(solver, *step_args)
 
 
 def iteration_matrix_lu(hg, jac):
@@ -204,6 +229,7 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
 
+    @traced_once
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del solver_state, made_jump
 

@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .rodas import linearise, rosenbrock_stages
+from .rodas import linearise, rosenbrock_stages, traced_once
 
 GAMMA = 0.435866521508459
 # The published tableau (Rang & Angermann 2005; also PETSc's TSROSWRA34PW2), k variables.
@@ -159,6 +159,7 @@ class Ros34PW2(diffrax.AbstractAdaptiveSolver):
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
 
+    @traced_once
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del made_jump
 

@@ -50,7 +50,7 @@ from jax.extend import core as jcore
 
 from . import rosw
 from .narrow import narrowed
-from .rodas import linearise
+from .rodas import linearise, traced_once
 
 
 class SensitivityInterpolation(diffrax.AbstractLocalInterpolation):
@@ -104,6 +104,7 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
     def func(self, terms, t0, y0, args):
         raise NotImplementedError("Ros34PW2Sensitivity chooses no initial step (give dt0)")
 
+    @traced_once
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del solver_state, made_jump
         y, s = y0

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from jaxengine.rodas import Rodas4
+from jaxengine.rosw import Ros34PW2
 
 jax.config.update("jax_enable_x64", True)
 
@@ -150,3 +151,19 @@ def assert_vmapped_gradient_equals_single_gradients(solver):
 
 def test_vmapped_gradient_with_members_of_different_step_counts_is_finite():
     assert_vmapped_gradient_equals_single_gradients(Rodas4())
+
+
+@pytest.mark.parametrize("solver", [Rodas4(), Ros34PW2()], ids=["rodas4", "ros34pw2"])
+def test_a_solve_traces_the_step_once(solver):
+    traces = []
+
+    def counted(t, y, args):
+        traces.append(t)
+        return _riccati(t, y, args)
+
+    # diffrax's term check traces the field once, then the step twice: the step's second
+    # trace is found in jit's cache (`rodas.traced_once`), so the Jacobian's and the
+    # stages' traces are the only two more (five without it)
+    y1 = jax.jit(lambda y0: _solve(counted, y0, 1.0, rtol=1e-6, solver=solver).ys[-1])(Y0)
+    assert len(traces) == 3
+    np.testing.assert_allclose(np.asarray(y1), _riccati_exact(1.0), rtol=1e-5)
