@@ -124,7 +124,8 @@ def traced_once(step):
     diffrax traces a solver's step twice (the first time only for its output's structure)
     and each program that integrates traces it again; through one jitted function every
     trace after the first with the same static parts (solver, term, `narrowed()`) is found
-    in jit's cache. This roughly halves the tracing time of a first simulation."""
+    in jit's cache: a third less tracing for a first simulation (docs/performance.md,
+    "Compile time (session 19)")."""
 
     @functools.wraps(step)
     def wrapper(solver, terms, t0, t1, y0, args, solver_state, made_jump):
