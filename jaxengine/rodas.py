@@ -36,7 +36,6 @@ import jax.scipy.linalg as jsl
 import numpy as np
 
 from . import narrow
-from .narrow import narrowed
 
 GAMMA = 0.25
 # Stage abscissae c_i and the f_t coefficients d_i (stages 5 and 6 sit at t0 + h, d = 0).
@@ -112,7 +111,7 @@ def linearise(field, t0, y0, active=None):
     def directional(dt, dy):
         return jax.jvp(field, (t0, y0), (dt, dy))
 
-    with narrowed():  # blocks of few inputs carry the tangents as J_block @ d inputs
+    with narrow.narrowed():  # blocks of few inputs carry the tangents as J_block @ d inputs
         f0, tangents = jax.vmap(directional, out_axes=(None, 0))(basis_t, basis_y)
     jac = jnp.zeros((n, n), y0.dtype).at[:, index].set(tangents[:-1].T)
     return f0, jac, tangents[-1]
