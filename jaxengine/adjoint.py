@@ -42,10 +42,9 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 
 from . import rosw
-from .rodas import iteration_matrix_lu, linearise
+from .rodas import iteration_matrix_lu, linearise, lu_solve
 
 CHUNK = 128
 
@@ -60,7 +59,7 @@ def _step(field, args, active, t0, y0, h):
     ts = t0 + jnp.asarray(rosw.NODES) * h
     # one factorisation a step: two batched LAPACK getrf calls that XLA may run at once
     # inside the chunk loop were seen to deadlock jaxlib's batch thread pool
-    m_inv = jsl.lu_solve(lu, jnp.eye(y0.size, dtype=y0.dtype))
+    m_inv = lu_solve(lu, jnp.eye(y0.size, dtype=y0.dtype))
     # the field's Jacobians at the later stage points (stage 1's point is (t0, y0))
     later = jax.vmap(lambda t, z: linearise(lambda t_, y: field(t_, y, args), t, z, active)[1])
     jacs = jnp.concatenate([jac[None], later(ts[1:], zs[1:])])

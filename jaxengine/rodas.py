@@ -142,8 +142,21 @@ def _jitted_step(step, solver, narrowed_when_traced, *step_args):
 
 
 def iteration_matrix_lu(hg, jac):
-    """LU factors of I - hg J (`jax.scipy.linalg.lu_factor`)."""
-    return jsl.lu_factor(jnp.eye(jac.shape[0], dtype=jac.dtype) - hg * jac)
+    """LU factors of I - hg J with partial pivoting: (lu, permutation), P A = L U
+    (`jax.lax.linalg.lu`; permutation: A's row order in P A)."""
+    lu, _, permutation = jax.lax.linalg.lu(jnp.eye(jac.shape[0], dtype=jac.dtype) - hg * jac)
+    return lu, permutation
+
+
+def lu_solve(factors, b):
+    """x with A x = b (b: (n,) or (n, k)) from `iteration_matrix_lu`'s factors of A.
+
+    Not `jax.scipy.linalg.lu_solve`: that turns the pivots into the permutation at every
+    call (a loop of n steps, which a vmapped sweep runs at each of a step's solves); the
+    permutation here comes once with the factorisation."""
+    lu, permutation = factors
+    y = jsl.solve_triangular(lu, b[permutation], lower=True, unit_diagonal=True)
+    return jsl.solve_triangular(lu, y, lower=False)
 
 
 def rosenbrock_stages(
@@ -170,9 +183,9 @@ def rosenbrock_stages(
         """Stage i >= 1 (0-based) from the earlier stages' k (later rows still zero)."""
         f_i = field(t0 + nodes[i] * h, y0 + argument[i] @ ks)
         rhs = hg * (f_i + (d[i] * h) * f_t) + gamma * (coupling[i] @ ks)
-        return ks.at[i].set(jsl.lu_solve(lu, rhs))
+        return ks.at[i].set(lu_solve(lu, rhs))
 
-    k0 = jsl.lu_solve(lu, hg * (f0 + (d[0] * h) * f_t))
+    k0 = lu_solve(lu, hg * (f0 + (d[0] * h) * f_t))
     ks = jnp.zeros((len(nodes), y0.size), y0.dtype).at[0].set(k0)
     # one traced vector field for all later stages (compile time), not one each
     return jax.lax.fori_loop(1, len(nodes), stage, ks)

@@ -13,7 +13,7 @@ from scipy.linalg import solve_banded
 
 from jaxengine import presets
 from jaxengine.model import SKIRT_GRID
-from jaxengine.tribology.skirt import skirt_pressure, skirt_side
+from jaxengine.tribology.skirt import _cumulative_simpson, _simpson, skirt_pressure, skirt_side
 
 ETA = 0.01  # Pa s, a warm engine oil
 # One compilation per grid size and skirt structure for the whole module.
@@ -342,3 +342,15 @@ def test_model_grid_is_converged_on_engine_states(engine):
         coarse, fine = out
         error = np.abs(coarse - fine).max(axis=1) / np.abs(fine).max(axis=1)
         assert np.all(error < [1e-5, 1e-5, 1e-3]), (side, error)
+
+
+def test_cumulative_rule_is_exact_for_low_degree_polynomials():
+    """The cumulative rule on nodes + midpoints: Simpson at the nodes integrates cubics
+    exactly, the half-segment rule at the midpoints quadratics; the total is Simpson's."""
+    n, dz = 8, 0.25
+    z = jnp.linspace(0.0, n * dz, 2 * n + 1)
+    cubic = _cumulative_simpson(4.0 * z**3, dz)
+    np.testing.assert_allclose(cubic[::2], z[::2] ** 4, rtol=1e-14, atol=1e-14)
+    quadratic = _cumulative_simpson(3.0 * z**2 - 1.0, dz)
+    np.testing.assert_allclose(quadratic, z**3 - z, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(_simpson(4.0 * z**3, dz), (n * dz) ** 4, rtol=1e-14)

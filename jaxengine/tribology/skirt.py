@@ -26,11 +26,13 @@ cavitation, as the seed), with a smooth max of width `pressure_smoothing`.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import params
 from .contact import greenwood_tripp_F, smooth_floor
@@ -74,23 +76,45 @@ def smooth_positive(p, width):
     return 0.5 * (p + root), 0.5 * (1.0 + p / root)
 
 
+@functools.cache
+def _cumulative_simpson_matrix(points: int) -> np.ndarray:
+    """(points, points) matrix M of the cumulative rule of `_cumulative_simpson` on a grid
+    of nodes and midpoints (points = 2n + 1, spacing 1/2): out = f @ M."""
+    n = (points - 1) // 2
+    m = np.zeros((points, points))
+    for j in range(1, n + 1):  # node j: Simpson's rule on each segment before it
+        m[:, 2 * j] = m[:, 2 * j - 2]
+        m[2 * j - 2 : 2 * j + 1, 2 * j] += np.array([1.0, 4.0, 1.0]) / 6.0
+    for s in range(n):  # midpoint of segment s: node s + (5 f0 + 8 fm - f1) / 24
+        m[:, 2 * s + 1] = m[:, 2 * s]
+        m[2 * s : 2 * s + 3, 2 * s + 1] += np.array([5.0, 8.0, -1.0]) / 24.0
+    return m
+
+
+@functools.cache
+def _simpson_weights(points: int) -> np.ndarray:
+    """Composite Simpson weights (1, 4, 2, 4, ..., 4, 1) / 6 on points = 2n + 1 samples."""
+    w = np.full(points, 2.0)
+    w[1::2] = 4.0
+    w[0] = w[-1] = 1.0
+    return w / 6.0
+
+
 def _cumulative_simpson(f, dz):
     """Cumulative integral of samples f on nodes+midpoints (2n+1 points, spacing dz/2).
 
     Node values by Simpson per segment; midpoint values by the quadratic-interpolation
     half-segment rule dz/24 (5 f0 + 8 fm - f1). Returns the same shape as f (last axis).
+    One product with a constant matrix (`_cumulative_simpson_matrix`), not strided
+    slices and a cumulative sum, whose loop fusions were most of the skirt law's cost in
+    a vmapped sweep's Jacobian (docs/performance.md, "The batched step (session 20)").
     """
-    f0, fm, f1 = f[..., 0:-1:2], f[..., 1::2], f[..., 2::2]
-    seg = dz / 6.0 * (f0 + 4.0 * fm + f1)
-    nodes = jnp.concatenate([jnp.zeros_like(f[..., :1]), jnp.cumsum(seg, axis=-1)], axis=-1)
-    mids = nodes[..., :-1] + dz / 24.0 * (5.0 * f0 + 8.0 * fm - f1)
-    out = jnp.stack([nodes[..., :-1], mids], axis=-1).reshape(*mids.shape[:-1], -1)
-    return jnp.concatenate([out, nodes[..., -1:]], axis=-1)
+    return (f @ _cumulative_simpson_matrix(f.shape[-1])) * dz
 
 
 def _simpson(f, dz):
     """Composite Simpson integral of samples on nodes+midpoints (last axis)."""
-    return jnp.sum(dz / 6.0 * (f[..., 0:-1:2] + 4.0 * f[..., 1::2] + f[..., 2::2]), axis=-1)
+    return (f @ _simpson_weights(f.shape[-1])) * dz
 
 
 def skirt_pressure(
