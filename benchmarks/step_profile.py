@@ -12,9 +12,9 @@ one vmapped jvp per active column and one for d/dt), the same by reverse mode, a
 step of each Rosenbrock solver (Rodas4: Jacobian + 6 stages; ROS34PW2: Jacobian + 4
 stages, and without the Jacobian, i.e. a step that reuses one). With --batch B each piece
 is vmapped over B copies of the state (each moved by a relative 1e-6 k) and the time is
-divided by B: the cost of a design in a vmapped sweep's step. Without --batch, two laws
-alone at typical inputs follow (`law_pieces`): the ring's radial balance and the
-two-sided skirt law (value, 16 jvps, Jacobian in its 5 inputs). With --vjp, reverse
+divided by B: the cost of a design in a vmapped sweep's step. Two laws alone at typical
+inputs follow (`law_pieces`, batched too with --batch): the ring's radial balance and
+the two-sided skirt law (value, 16 jvps, Jacobian in its 5 inputs). With --vjp, reverse
 mode's pieces instead (`vjp_pieces`).
 """
 
@@ -62,18 +62,23 @@ def per_call_ms(g, y0, phi0, batch=0) -> float:
     return best / N * 1e3 / max(batch, 1)
 
 
-def law_pieces(engine, phi0) -> dict:
-    """Two laws of the vector field at typical mid-stroke inputs (t moves them slightly):
-    the ring's radial balance (its Newton solve for the squeeze velocity), and the
-    two-sided skirt law: its value, 16 jvps through it (what the Jacobian of the field
-    pushes across its grid) and its Jacobian with respect to its 5 inputs."""
+def law_pieces(engine, phi0, y0) -> dict:
+    """Two laws of the vector field at typical mid-stroke inputs (t, and y through
+    sum(y) / sum(y0), move them slightly, so that a batch's lanes differ): the ring's
+    radial balance (its Newton solve for the squeeze velocity), and the two-sided skirt
+    law: its value, 16 jvps through it (what the Jacobian of the field pushes across its
+    grid) and its Jacobian with respect to its 5 inputs."""
     ring, lub = engine.ring, engine.lubricant
     eta = float(lubricant_viscosity(engine, lub.liner_temperature))
     inputs = jnp.array([5.0, 1e-5, 1e-4, 1e-3, 1e-2])  # U m/s, x m, tilt, x' m/s, tilt' 1/s
     directions = jnp.eye(16)[:, :5] + 0.1
+    y0_sum = float(jnp.sum(y0))
+
+    def moved(t, y):
+        return (1.0 + 1e-6 * (t - phi0)) * jnp.sum(y) / y0_sum
 
     def ring_balance(t, y):
-        film = 2e-6 * (1.0 + 1e-6 * (t - phi0))
+        film = 2e-6 * moved(t, y)
         return tribology.ring_radial_balance(
             eta, 5.0, film, 2e6, ring, engine.surfaces, engine.geometry.bore, 1e5
         )[0]
@@ -83,14 +88,14 @@ def law_pieces(engine, phi0) -> dict:
         return jnp.stack([r.force_x, r.moment, r.friction])
 
     def skirt_value(t, y):
-        return skirt(inputs * (1.0 + 1e-6 * (t - phi0)))
+        return skirt(inputs * moved(t, y))
 
     def skirt_16_jvps(t, y):
-        x = inputs * (1.0 + 1e-6 * (t - phi0))
+        x = inputs * moved(t, y)
         return jax.vmap(lambda d: jax.jvp(skirt, (x,), (d,))[1])(directions)
 
     def skirt_5_inputs(t, y):
-        return jax.jacfwd(skirt)(inputs * (1.0 + 1e-6 * (t - phi0)))
+        return jax.jacfwd(skirt)(inputs * moved(t, y))
 
     return {
         "ring radial balance (law alone)": ring_balance,
@@ -162,8 +167,8 @@ def main() -> None:
     }
     if options.vjp:
         pieces = vjp_pieces(field, step, layout, reuse, reuse_state)
-    elif not batch:  # the laws at typical inputs (they do not depend on the state here)
-        pieces.update(law_pieces(engine, phi0))
+    else:  # the laws at typical inputs
+        pieces.update(law_pieces(engine, phi0, y0))
     per = f"per lane of a batch of {batch}" if batch else "per evaluation"
     print(f"state size {y0.size}, {len(active)} active columns; ms {per}:")
     for name, g in pieces.items():
