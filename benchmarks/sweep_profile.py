@@ -55,13 +55,13 @@ def part(op_name: str) -> str:
         return "step: LU factorisation"
     if inside.startswith("/while/body/closed_call"):  # the stage loop
         rest = inside[len("/while/body/closed_call") :]
-        if "jit(solve)" in rest or "cho_" in rest or "cholesky" in rest:
+        if "jit(solve)" in rest:
             return "stages' field: mass-matrix solve"
         if "/while" in rest:
             return "stages' field: Newton loops"
         return "stages' field: the rest"
     if "jvp" in inside:
-        if "jit(solve)" in inside or "cho_" in inside or "cholesky" in inside:
+        if "jit(solve)" in inside:
             return "Jacobian: mass-matrix solve"
         if re.search(r"jvp\(.*while", inside):
             return "Jacobian: Newton loops"

@@ -91,15 +91,6 @@ def _cumulative_simpson_matrix(points: int) -> np.ndarray:
     return m
 
 
-@functools.cache
-def _simpson_weights(points: int) -> np.ndarray:
-    """Composite Simpson weights (1, 4, 2, 4, ..., 4, 1) / 6 on points = 2n + 1 samples."""
-    w = np.full(points, 2.0)
-    w[1::2] = 4.0
-    w[0] = w[-1] = 1.0
-    return w / 6.0
-
-
 def _cumulative_simpson(f, dz):
     """Cumulative integral of samples f on nodes+midpoints (2n+1 points, spacing dz/2).
 
@@ -114,7 +105,8 @@ def _cumulative_simpson(f, dz):
 
 def _simpson(f, dz):
     """Composite Simpson integral of samples on nodes+midpoints (last axis)."""
-    return (f @ _simpson_weights(f.shape[-1])) * dz
+    # the cumulative rule's last column: the weights (1, 4, 2, 4, ..., 4, 1) / 6
+    return (f @ _cumulative_simpson_matrix(f.shape[-1])[:, -1]) * dz
 
 
 def skirt_pressure(
