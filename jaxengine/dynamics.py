@@ -243,17 +243,16 @@ def crank_cg(engine: Engine, c: dict) -> jax.Array:
     return axis + offset * jnp.stack([-jnp.sin(c["phi"]), jnp.cos(c["phi"])])
 
 
-def _point_coordinates(engine: Engine, mechanism: Mechanism, q, crank=None):
-    """Mass-centre coordinates and body angles r [m or rad] whose rates make up the
-    translational and planar kinetic energy T = sum_k w_k (d r_k/dt)^2 / 2 (weights w_k
-    from `_point_weights`, vertical entries marked by `_HEIGHTS`)."""
+def _points_and_big_end(engine: Engine, mechanism: Mechanism, q, crank=None):
+    """(`_point_coordinates`, the big-end centre (x, y) [m]): the rod's chord frame is
+    (big end, r[2]), whose rates the elastic rod's kinetic energy takes."""
     m = engine.masses
     c = unpack(mechanism, q, crank)
     cp, pin = rod_ends(engine, c)
     # the rigid rod rides the chord frame: its mass centre a fixed distance from the big end
     rod_cg = cp + (m.conrod_cg_from_big_end / rod_chord(engine, c)) * (pin - cp)
     piston_cg = _piston_point_from_pin(engine, pin, c["tilt"], -m.piston_cg_below_pin)
-    return jnp.concatenate(
+    points = jnp.concatenate(
         [
             rod_cg,
             jnp.atleast_1d(_chord_angle(cp, pin)),
@@ -262,6 +261,15 @@ def _point_coordinates(engine: Engine, mechanism: Mechanism, q, crank=None):
             crank_cg(engine, c),
         ]
     )
+    return points, cp
+
+
+def _point_coordinates(engine: Engine, mechanism: Mechanism, q, crank=None):
+    """Mass-centre coordinates and body angles r [m or rad] whose rates make up the
+    translational and planar kinetic energy T = sum_k w_k (d r_k/dt)^2 / 2 (weights w_k
+    from `_point_weights`, vertical entries marked by `_HEIGHTS`); r[2] is the rod's
+    chord angle."""
+    return _points_and_big_end(engine, mechanism, q, crank)[0]
 
 
 def _point_weights(engine: Engine) -> jax.Array:
@@ -311,25 +319,33 @@ def _rotor_kinetic(engine: Engine, mechanism: Mechanism, q, qd, crank=None):
     return rigid + elastic
 
 
+def _rod_frame_kinetic(rod: RodModes, frame, frame_rate, s, s_rate):
+    """Kinetic energy of the rod's elastic field beyond its rigid chord-frame motion [J]
+    in the frame's coordinates p = (big end x, y [m], chord angle theta [rad]) and the
+    rod's s (`elastic.flex.RodModes`): dT = V^T (theta' C1 s + C2 s') + s'^T M_s s'/2
+    + theta' s'^T G s + theta'^2 s^T S s/2, V = (R(theta)^T big end', theta') the frame's
+    velocity in body axes. It depends on p through theta only."""
+    theta, theta_rate = frame[2], frame_rate[2]
+    v = jnp.concatenate([_rot(-theta, frame_rate[:2]), jnp.atleast_1d(theta_rate)])
+    coupling = v @ (theta_rate * (rod.spin_coupling @ s) + rod.frame_coupling @ s_rate)
+    own = 0.5 * s_rate @ rod.mass @ s_rate + theta_rate * (s_rate @ rod.coriolis @ s)
+    return coupling + own + 0.5 * theta_rate**2 * (s @ rod.softening @ s)
+
+
 def _rod_kinetic(
     engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod: RodModes | None = None
 ):
-    """Kinetic energy of the rod's elastic field beyond its rigid chord-frame motion [J]
-    (`elastic.flex.RodModes`: dT = V^T (theta' C1 s + C2 s') + s'^T M_s s'/2
-    + theta' s'^T G s + theta'^2 s^T S s/2, V the frame's body-axis velocity); 0 if rigid."""
+    """`_rod_frame_kinetic` at the generalised coordinates q and rates qd [J]; 0 if rigid."""
     if not mechanism.elastic_rod:
         return jnp.zeros((), q.dtype)
 
     def frame(q):
         cp, pin = rod_ends(engine, unpack(mechanism, q, crank))
-        return cp, _chord_angle(cp, pin)
+        return jnp.concatenate([cp, jnp.atleast_1d(_chord_angle(cp, pin))])
 
-    (_, theta), (big_end_velocity, theta_rate) = jax.jvp(frame, (q,), (qd,))
-    v = jnp.concatenate([_rot(-theta, big_end_velocity), jnp.atleast_1d(theta_rate)])
+    p, p_rate = jax.jvp(frame, (q,), (qd,))
     s, s_rate = named(mechanism, q)["rod"], named(mechanism, qd)["rod"]
-    coupling = v @ (theta_rate * (rod.spin_coupling @ s) + rod.frame_coupling @ s_rate)
-    own = 0.5 * s_rate @ rod.mass @ s_rate + theta_rate * (s_rate @ rod.coriolis @ s)
-    return coupling + own + 0.5 * theta_rate**2 * (s @ rod.softening @ s)
+    return _rod_frame_kinetic(rod, p, p_rate, s, s_rate)
 
 
 def crank_strain_energy(mechanism: Mechanism, q, crank=None):
@@ -361,47 +377,75 @@ def energies(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=None):
     return kinetic, potential + strain_energy(mechanism, q, crank, rod)
 
 
+def _kinetic_terms(kinetic, x, xd):
+    """Lagrange's terms of a kinetic energy T(x, x'): (d^2T/dx'^2, dT/dx - (d^2T/dx' dx) x'),
+    i.e. d/dt dT/dx' - dT/dx = M x'' - b. dT/dx' is differentiated along each e_i in x' (the
+    mass matrix) and along x' in x (the mixed term) by one traced jvp, vmapped over the
+    n + 1 directions: one copy of T's expression in the program, not three."""
+    n = x.size
+    tangents_x = jnp.zeros((n + 1, n), x.dtype).at[n].set(xd)
+    tangents_xd = jnp.eye(n + 1, n, dtype=x.dtype)
+    (d_kinetic_dx, _), (_, second) = jax.vmap(
+        lambda tx, txd: jax.jvp(jax.grad(kinetic, argnums=(0, 1)), (x, xd), (tx, txd)),
+        out_axes=((None, None), 0),
+    )(tangents_x, tangents_xd)
+    return second[:n], d_kinetic_dx - second[n]
+
+
 def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=None):
     """Mass matrix M(q) and the conservative right-hand side of seed eq (1).
 
     With elastic bodies (`crank`, `rod`: their modes) the strain energy's -dV/dq joins h
-    and their elastic kinetic energy joins T_rotor.
+    and their elastic kinetic energy joins T.
     With T = sum_k w_k r_k'^2 / 2 + T_rotor and r = r(q), Lagrange's equations give
     M = J^T W J + d^2 T_rotor/dq'^2 and
     h = -J^T W (J' q') - J^T (g W e_y) + dT_rotor/dq - (d^2 T_rotor/dq' dq) q',
     J = dr/dq by forward-mode autodiff and J' q' = d^2 r/dt^2 at q'' = 0 by a nested jvp;
-    the rotor's terms by autodiff of its Lagrangian. M q'' = h + Q.
+    the rotor's terms by autodiff of its Lagrangian (`_kinetic_terms`).
+
+    The elastic rod's dT(p, p') is written in its own coordinates p = (chord frame, s)
+    (`_rod_frame_kinetic`); with G = dp/dq (p' = G q', p'' = G q'' + G' q'), Lagrange's
+    operator transforms as E_q[T] = G^T E_p[T] (the G' terms of d/dt dT/dq' and of dT/dq
+    cancel: d(G q')/dq = G' by the symmetry of second derivatives), so its terms are
+    G^T M_p G and G^T (b_p - M_p G' q'), with G and G' q' of the frame rows of J and
+    J' q'. The frame's kinematics is then differentiated twice, as the mass centres are,
+    not under the four nested derivatives of autodiff of dT(q, q').
 
     Returns:
         (M, h).
     """
+    elastic_rod = mechanism.elastic_rod
 
     def coords(q):
-        return _point_coordinates(engine, mechanism, q, crank)
+        points, big_end = _points_and_big_end(engine, mechanism, q, crank)
+        return (points, big_end) if elastic_rod else (points,)
 
     w = _point_weights(engine)
-    jac = jax.jacfwd(coords)(q)
+    # has_aux: the coordinates' values from jacfwd's own primal evaluation
+    jac, values = jax.jacfwd(lambda q: (coords(q), coords(q)), has_aux=True)(q)
     _, convective = jax.jvp(lambda q: jax.jvp(coords, (q,), (qd,))[1], (q,), (qd,))
     weight = GRAVITY * jnp.where(_HEIGHTS, w, 0.0)
-    mass = jac.T @ (w[:, None] * jac)
-    h = -jac.T @ (w * convective + weight)
+    mass = jac[0].T @ (w[:, None] * jac[0])
+    h = -jac[0].T @ (w * convective[0] + weight)
 
     def rotor(q, qd):
-        rigid_rotor = _rotor_kinetic(engine, mechanism, q, qd, crank)
-        return rigid_rotor + _rod_kinetic(engine, mechanism, q, qd, crank, rod)
+        return _rotor_kinetic(engine, mechanism, q, qd, crank)
 
-    # dT/dq, dT/dq' and the derivatives of dT/dq' along each e_i in q' (the mass matrix)
-    # and along q' in q (the mixed term) from one traced jvp, vmapped over the n + 1
-    # directions: one copy of the rotor's kinematics in the program, not three
-    n = q.size
-    tangents_q = jnp.zeros((n + 1, n), q.dtype).at[n].set(qd)
-    tangents_qd = jnp.eye(n + 1, n, dtype=q.dtype)
-    (d_rotor_dq, _), (_, second) = jax.vmap(
-        lambda tq, tqd: jax.jvp(jax.grad(rotor, argnums=(0, 1)), (q, qd), (tq, tqd)),
-        out_axes=((None, None), 0),
-    )(tangents_q, tangents_qd)
-    mass = mass + second[:n]
-    h = h + d_rotor_dq - second[n]
+    rotor_mass, rotor_h = _kinetic_terms(rotor, q, qd)
+    mass, h = mass + rotor_mass, h + rotor_h
+    if elastic_rod:
+        n_s = mechanism.rod_size
+        select_s = jnp.eye(mechanism.size, dtype=q.dtype)[mechanism.rod_slice]
+        to_p = jnp.concatenate([jac[1], jac[0][2:3], select_s])  # G = dp/dq
+        p = jnp.concatenate([values[1], values[0][2:3], named(mechanism, q)["rod"]])
+        p_convective = jnp.concatenate([convective[1], convective[0][2:3], jnp.zeros(n_s, q.dtype)])
+
+        def rod_kinetic(p, pd):
+            return _rod_frame_kinetic(rod, p[:3], pd[:3], p[3:], pd[3:])
+
+        rod_mass, rod_b = _kinetic_terms(rod_kinetic, p, to_p @ qd)
+        mass = mass + to_p.T @ rod_mass @ to_p
+        h = h + to_p.T @ (rod_b - rod_mass @ p_convective)
     h = h - jax.grad(lambda q: strain_energy(mechanism, q, crank, rod))(q)
     return mass, h
 

@@ -55,14 +55,14 @@ def random_states(mechanism, n, seed):
     return jnp.asarray(q), jnp.asarray(qd)
 
 
-def brute_force_terms(engine, mechanism, q, qd):
+def brute_force_terms(engine, mechanism, q, qd, crank=None, rod=None):
     """M = d2T/dqd2, h = dT/dq - (d2T/dqd dq) qd - dV/dq from T, V of `energies` only."""
 
     def kinetic(q, qd):
-        return dynamics.energies(engine, mechanism, q, qd)[0]
+        return dynamics.energies(engine, mechanism, q, qd, crank, rod)[0]
 
     def potential(q):
-        return dynamics.energies(engine, mechanism, q, jnp.zeros_like(q))[1]
+        return dynamics.energies(engine, mechanism, q, jnp.zeros_like(q), crank, rod)[1]
 
     mass = jax.hessian(kinetic, argnums=1)(q, qd)
     mixed = jax.jacfwd(jax.grad(kinetic, argnums=1), argnums=0)(q, qd)  # [i, j] = d2T/dqd_i dq_j

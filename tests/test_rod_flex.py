@@ -93,16 +93,37 @@ def _fe_kinetic_beyond_rigid(engine, mech, rod, q, qd):
     return 0.5 * w @ mass @ w - 0.5 * rigid @ mass @ rigid
 
 
-def test_rod_kinetic_energy_is_the_fe_velocity_fields(engine, rod):
-    mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=rod.size - 1)
-    rng = np.random.default_rng(1)
+def _random_states(mech, seed):
+    """(q, qd) at three crank angles: the coordinates at their typical sizes, 188 rad/s."""
+    rng = np.random.default_rng(seed)
     scale = np.r_[1.0, 20e-6, 2e-4, 30e-6, 30e-6, 3e-4, 3e-4, 50e-6, 40e-6, 10e-6]
     for phi in (0.4, 2.5, 4.4):
         q = jnp.asarray(rng.normal(size=mech.size) * scale).at[0].set(phi)
         qd = jnp.asarray(rng.normal(size=mech.size) * scale * 188.0).at[0].set(188.0)
+        yield q, qd
+
+
+def test_rod_kinetic_energy_is_the_fe_velocity_fields(engine, rod):
+    mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=rod.size - 1)
+    for q, qd in _random_states(mech, seed=1):
         model = dynamics._rod_kinetic(engine, mech, q, qd, None, rod)
         full = _fe_kinetic_beyond_rigid(engine, mech, rod, q, qd)
         np.testing.assert_allclose(float(model), float(full), rtol=1e-9)
+
+
+def test_lagrange_terms_equal_the_brute_force_lagrangian(engine, rod):
+    """`lagrange_terms` writes the rod's elastic kinetic energy in its chord-frame
+    coordinates and projects their Lagrange terms; the brute force differentiates the
+    total T(q, q') and V(q) of `energies` (the rod's energy through the frame's rates)."""
+    from test_dynamics import brute_force_terms
+
+    mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=rod.size - 1)
+    for q, qd in _random_states(mech, seed=3):
+        mass, h = dynamics.lagrange_terms(engine, mech, q, qd, None, rod)
+        mass_ref, h_ref = brute_force_terms(engine, mech, q, qd, rod=rod)
+        # roundoff only: 1e-10 of the largest entry (test_dynamics: why this bound)
+        np.testing.assert_array_less(np.abs(mass - mass_ref), 1e-10 * np.abs(mass_ref).max())
+        np.testing.assert_array_less(np.abs(h - h_ref), 1e-10 * np.abs(h_ref).max())
 
 
 def test_rigid_block_of_the_equations_is_the_rigid_rods_at_zero_deflection(engine, rod):
