@@ -10,7 +10,8 @@ and the velocity-product terms come from autodiff of the Lagrangian,
     M(q) q'' = Q(q, q', t) + dT/dq - (d^2 T / dq' dq) q' - dV/dq,     M = d^2 T / dq'^2,
 
 and applied forces enter as generalised forces Q = sum J_p(q)^T F_p (virtual work) with
-J_p the Jacobian of the point p where F_p acts.
+J_p the Jacobian of the point p where F_p acts (`model.applied_points`: one forward-mode
+Jacobian of all of them).
 
 Coordinates (SI), in this order; which ones are active is a static `Mechanism`:
     phi      geometric crank angle, rad (from +y, counter-clockwise about +z)
@@ -223,7 +224,8 @@ def conrod_angle(engine: Engine, c: dict) -> jax.Array:
     return _chord_angle(*rod_ends(engine, c))
 
 
-def _piston_point_from_pin(engine: Engine, pin, tilt, z, x_from_axis=0.0) -> jax.Array:
+def piston_point_from_pin(engine: Engine, pin, tilt, z, x_from_axis=0.0) -> jax.Array:
+    """`piston_point` from the pin centre (x, y) [m] and the tilt [rad] (`rod_ends`)."""
     local = jnp.stack([x_from_axis - engine.geometry.pin_offset, jnp.asarray(z)])
     # tilt > 0 moves points above the pin toward +x: a clockwise rotation about +z
     return pin + _rot(-tilt, local)
@@ -232,7 +234,7 @@ def _piston_point_from_pin(engine: Engine, pin, tilt, z, x_from_axis=0.0) -> jax
 def piston_point(engine: Engine, c: dict, z, x_from_axis=0.0) -> jax.Array:
     """A point of the piston at height z above the pin and x_from_axis from the piston
     axis, m. The piston rotates about the pin by `tilt` (exact rotation)."""
-    return _piston_point_from_pin(engine, gudgeon_pin(engine, c), c["tilt"], z, x_from_axis)
+    return piston_point_from_pin(engine, gudgeon_pin(engine, c), c["tilt"], z, x_from_axis)
 
 
 def crank_cg(engine: Engine, c: dict) -> jax.Array:
@@ -251,7 +253,7 @@ def _points_and_big_end(engine: Engine, mechanism: Mechanism, q, crank=None):
     cp, pin = rod_ends(engine, c)
     # the rigid rod rides the chord frame: its mass centre a fixed distance from the big end
     rod_cg = cp + (m.conrod_cg_from_big_end / rod_chord(engine, c)) * (pin - cp)
-    piston_cg = _piston_point_from_pin(engine, pin, c["tilt"], -m.piston_cg_below_pin)
+    piston_cg = piston_point_from_pin(engine, pin, c["tilt"], -m.piston_cg_below_pin)
     points = jnp.concatenate(
         [
             rod_cg,
@@ -377,6 +379,17 @@ def energies(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=None):
     return kinetic, potential + strain_energy(mechanism, q, crank, rod)
 
 
+def jacobian_and_values(fn, x):
+    """(d fn/dx, fn(x)) by forward mode, fn's value from the Jacobian's own primal
+    evaluation (a pytree of arrays: each Jacobian leaf has shape value.shape + x.shape)."""
+
+    def with_value(x):
+        value = fn(x)
+        return value, value
+
+    return jax.jacfwd(with_value, has_aux=True)(x)
+
+
 def _kinetic_terms(kinetic, x, xd):
     """Lagrange's terms of a kinetic energy T(x, x'): (d^2T/dx'^2, dT/dx - (d^2T/dx' dx) x'),
     i.e. d/dt dT/dx' - dT/dx = M x'' - b. dT/dx' is differentiated along each e_i in x' (the
@@ -421,8 +434,7 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=
         return (points, big_end) if elastic_rod else (points,)
 
     w = _point_weights(engine)
-    # has_aux: the coordinates' values from jacfwd's own primal evaluation
-    jac, values = jax.jacfwd(lambda q: (coords(q), coords(q)), has_aux=True)(q)
+    jac, values = jacobian_and_values(coords, q)
     _, convective = jax.jvp(lambda q: jax.jvp(coords, (q,), (qd,))[1], (q,), (qd,))
     weight = GRAVITY * jnp.where(_HEIGHTS, w, 0.0)
     mass = jac[0].T @ (w[:, None] * jac[0])
@@ -448,12 +460,6 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=
         h = h + to_p.T @ (rod_b - rod_mass @ p_convective)
     h = h - jax.grad(lambda q: strain_energy(mechanism, q, crank, rod))(q)
     return mass, h
-
-
-def point_force(point_fn, q, force) -> jax.Array:
-    """Generalised force of a force [N] (x, y) acting at point_fn(q): J^T F (virtual work)."""
-    _, vjp = jax.vjp(point_fn, q)
-    return vjp(force)[0]
 
 
 def coordinate_torque(mechanism: Mechanism, name: str, value, dtype=jnp.float64) -> jax.Array:

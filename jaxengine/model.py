@@ -112,6 +112,67 @@ def _coords(model: Model, q) -> dict:
     return dynamics.unpack(model.mechanism, q, model.crank)
 
 
+class Points(eqx.Module):
+    """The points where applied forces act (`applied_points`): their values, velocities
+    (J q') and Jacobians J = d value/dq, one dict entry each (a Jacobian's shape is the
+    value's shape + (n,)); a force F on a point does the generalised work J^T F."""
+
+    value: dict
+    velocity: dict
+    jacobian: dict
+
+    def force(self, name: str, force) -> jax.Array:
+        """Generalised force [N or N m] of `force` (the point's shape) acting on point `name`."""
+        jac = self.jacobian[name]
+        return jnp.tensordot(force, jac, axes=force.ndim)
+
+
+def applied_points(engine: Engine, model: Model, q, qd) -> Points:
+    """The coordinates where the applied forces act, from one forward-mode Jacobian of
+    the kinematics (not a derivative trace per point):
+
+        crown, ring      piston axis at the crown's and the ring's height, y [m] (gas
+                         force, ring friction: axial);
+        skirt            (2,) the thrust and anti-thrust skirt surface points at mid-skirt,
+                         y [m] (their friction; on the axis unless skirt_friction_moment);
+        pin              (2,) gudgeon pin centre (x, y) [m];
+        journals         (3, 2) main journal centres from the nominal axis (x, y) [m];
+        journal_turns    (3,) rotation of the crank at each journal [rad] (friction torque);
+        flywheel_tilt    nodding of the flywheel about x [rad].
+
+    Only the entries the mechanism uses: no ring without conjunctions, no skirt without
+    secondary motion and conjunctions, no journals without journal motion."""
+    mech = model.mechanism
+
+    def points(q):
+        c = _coords(model, q)
+        pin = dynamics.gudgeon_pin(engine, c)
+
+        def on_piston(z, x_from_axis=0.0):
+            return dynamics.piston_point_from_pin(engine, pin, c["tilt"], z, x_from_axis)[1]
+
+        out = {"crown": on_piston(crown_height(engine)), "pin": pin}
+        if mech.conjunctions:
+            out["ring"] = on_piston(engine.ring.height_above_pin)
+        if mech.conjunctions and mech.secondary_motion:
+            skirt = engine.skirt
+            z_mid = skirt.top_above_pin - 0.5 * skirt.length
+            arm = 0.5 * engine.geometry.bore if mech.skirt_friction_moment else 0.0
+            out["skirt"] = jnp.stack([on_piston(z_mid, side * arm) for side in SKIRT_SIDES])
+        if mech.journal_motion:
+            axis = jnp.stack([engine.geometry.crank_offset, jnp.zeros((), q.dtype)])
+            out["journals"] = jnp.stack(
+                [dynamics.bearing_journal(engine, c, i) - axis for i in range(3)]
+            )
+            out["journal_turns"] = jnp.stack([dynamics.crank_rotation(c, i) for i in range(3)])
+            out["flywheel_tilt"] = dynamics.flywheel_tilt(c)
+        return out
+
+    jacobian, value = dynamics.jacobian_and_values(points, q)
+    velocity = jax.tree.map(lambda jac: jac @ qd, jacobian)
+    return Points(value=value, velocity=velocity, jacobian=jacobian)
+
+
 def _finite_or(x, fallback):
     """x where finite, else fallback (keeps root finds and linear solves well-posed)."""
     ok = jnp.isfinite(x)
@@ -123,7 +184,7 @@ def _viscosity(engine: Engine, temperature_c):
     return tribology.vogel_viscosity(temperature_c, a=lub.vogel_a, b=lub.vogel_b, c=lub.vogel_c)
 
 
-def _ring(engine: Engine, model, q, qd, h_ring, p_gas, piston_velocity, channels, powers):
+def _ring(engine: Engine, points: Points, h_ring, p_gas, piston_velocity, channels, powers):
     """Ring film rate, friction generalised force; seed eqs 6-7, 13-15 (MODEL.md 3.2)."""
     ring, lub, bore = engine.ring, engine.lubricant, engine.geometry.bore
     circumference = jnp.pi * bore
@@ -158,13 +219,8 @@ def _ring(engine: Engine, model, q, qd, h_ring, p_gas, piston_velocity, channels
         thermal.viscosity, u, h_ring, h_rate, ring, engine.surfaces, circumference
     )
 
-    def ring_point(q):
-        return dynamics.piston_point(engine, _coords(model, q), ring.height_above_pin)
-
-    force = dynamics.point_force(
-        ring_point, q, jnp.stack([jnp.zeros_like(res.friction), res.friction])
-    )
-    powers["ring"] = jnp.dot(force, qd)
+    force = points.force("ring", res.friction)
+    powers["ring"] = res.friction * points.velocity["ring"]
     channels.update(
         ring_film=h_ring,
         ring_load_hydro=res.hydro_load,
@@ -204,7 +260,7 @@ def _skirt_both_sides(
     )(jnp.array(SKIRT_SIDES))
 
 
-def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, powers):
+def _skirt(engine: Engine, model, points: Points, qd, c, cd, piston_velocity, channels, powers):
     """Thrust and anti-thrust skirt films: lateral force, moment and friction.
 
     Both sides come from one vmapped call of the same law (compiled once)."""
@@ -225,21 +281,10 @@ def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, power
         mech, "lateral", jnp.sum(res.force_x)
     ) + dynamics.coordinate_torque(mech, "tilt", jnp.sum(res.moment))
     total = normal
-    z_mid = skirt.top_above_pin - 0.5 * skirt.length
-    radius = 0.5 * engine.geometry.bore
     for k, name in enumerate(("thrust", "antithrust")):
         if mech.conjunctions:
-            arm = radius if mech.skirt_friction_moment else 0.0
-
-            def surface_point(q, side=SKIRT_SIDES[k], arm=arm):
-                return dynamics.piston_point(engine, _coords(model, q), z_mid, side * arm)
-
-            friction = res.friction[k]
-            force = dynamics.point_force(
-                surface_point, q, jnp.stack([jnp.zeros_like(friction), friction])
-            )
-            powers[f"skirt_{name}"] = jnp.dot(force, qd)
-            total = total + force
+            total = total + res.friction[k] * points.jacobian["skirt"][k]
+            powers[f"skirt_{name}"] = res.friction[k] * points.velocity["skirt"][k]
         channels.update(
             {
                 f"skirt_{name}_film": res.min_film[k],
@@ -255,7 +300,7 @@ def _skirt(engine: Engine, model, q, qd, c, cd, piston_velocity, channels, power
     return total, jnp.dot(normal, qd)
 
 
-def _bearings(engine: Engine, model, q, qd, omega, channels, powers):
+def _bearings(engine: Engine, model, points: Points, qd, omega, channels, powers):
     """Three main bearings: film forces on the journals (at their deflected centres) and
     friction torques on the crank (at the journals' rotation, twist included).
 
@@ -264,15 +309,8 @@ def _bearings(engine: Engine, model, q, qd, omega, channels, powers):
     b, surf = engine.bearings, engine.surfaces
     eta = _viscosity(engine, b.inlet_temperature)
 
-    def centre(q, i):
-        c = _coords(model, q)
-        return dynamics.bearing_journal(engine, c, i) - jnp.stack(
-            [engine.geometry.crank_offset, jnp.zeros(())]
-        )
-
-    def one(i):
-        e, v = jax.jvp(lambda q: centre(q, i), (q,), (qd,))
-        res = tribology.journal_bearing(
+    def one(e, v):
+        return tribology.journal_bearing(
             eta,
             omega,
             b.radius,
@@ -289,23 +327,16 @@ def _bearings(engine: Engine, model, q, qd, omega, channels, powers):
             eyring_stress=surf.eyring_stress,
             boundary_coefficient=surf.boundary_coefficient,
         )
-        normal = dynamics.point_force(
-            lambda q: centre(q, i), q, jnp.stack([res.force_x, res.force_y])
-        )
-        friction = dynamics.point_force(
-            lambda q: dynamics.crank_rotation(_coords(model, q), i), q, res.friction_torque
-        )
-        return e, res, normal, friction
 
-    e, res, normal, friction_forces = jax.vmap(one)(jnp.arange(3))
-    normal = jnp.sum(normal, axis=0)
+    e = points.value["journals"]
+    res = jax.vmap(one)(e, points.velocity["journals"])
+    normal = points.force("journals", jnp.stack([res.force_x, res.force_y], axis=1))
     total = normal
     for i in range(3):
         name = f"bearing{i + 1}"
         if mech.conjunctions:
-            friction = friction_forces[i]
-            powers[name] = jnp.dot(friction, qd)
-            total = total + friction
+            total = total + res.friction_torque[i] * points.jacobian["journal_turns"][i]
+            powers[name] = res.friction_torque[i] * points.velocity["journal_turns"][i]
         channels.update(
             {
                 f"{name}_x": e[i, 0],
@@ -374,14 +405,10 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
     area = jnp.pi * engine.geometry.bore**2 / 4
     gas_force = -(p - engine.combustion.crankcase_pressure) * area
 
-    def crown(q):
-        return dynamics.piston_point(engine, _coords(model, q), crown_height(engine))
-
-    q_total = dynamics.point_force(crown, q, jnp.stack([jnp.zeros_like(gas_force), gas_force]))
-    powers = {"gas": jnp.dot(q_total, qd)}
-    pin, pin_velocity = jax.jvp(
-        lambda q: dynamics.gudgeon_pin(engine, _coords(model, q)), (q,), (qd,)
-    )
+    points = applied_points(engine, model, q, qd)
+    q_total = points.force("crown", gas_force)
+    powers = {"gas": gas_force * points.velocity["crown"]}
+    pin, pin_velocity = points.value["pin"], points.velocity["pin"]
     channels = {
         "gas_pressure": p,
         "piston_position": pin[1],
@@ -391,17 +418,17 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
     rates = []
     normal_power = jnp.zeros(())
     if mech.conjunctions:
-        force, h_rate = _ring(engine, model, q, qd, extras[0], p, pin_velocity[1], channels, powers)
+        force, h_rate = _ring(engine, points, extras[0], p, pin_velocity[1], channels, powers)
         q_total = q_total + force
         rates.append(h_rate)
     if mech.secondary_motion:
-        force, power = _skirt(engine, model, q, qd, c, cd, pin_velocity[1], channels, powers)
+        force, power = _skirt(engine, model, points, qd, c, cd, pin_velocity[1], channels, powers)
         q_total, normal_power = q_total + force, normal_power + power
         channels.update(piston_lateral=c["lateral"], piston_tilt=c["tilt"])
     if mech.journal_motion:
-        force, power = _bearings(engine, model, q, qd, cd["phi"], channels, powers)
+        force, power = _bearings(engine, model, points, qd, cd["phi"], channels, powers)
         q_total, normal_power = q_total + force, normal_power + power
-        _, tilt_rate = jax.jvp(lambda q: dynamics.flywheel_tilt(_coords(model, q)), (q,), (qd,))
+        tilt_rate = points.velocity["flywheel_tilt"]
         channels["flywheel_nodding_velocity"] = engine.masses.flywheel_radius * tilt_rate
     if mech.secondary_motion or mech.journal_motion:
         powers["film_normal"] = normal_power
