@@ -12,7 +12,8 @@ One transient cycle (`je.simulate(cycles=1)`, the model's default numerics) of t
 of `cycle.py`; JAX's monitoring events give the durations by program. After the timed call
 it counts the equations of the vector field and of its Jacobian (`rodas.linearise`, what
 each Rosenbrock step traces) at the initial state: what tracing and differentiation
-produce, before XLA removes common subexpressions.
+produce, before XLA removes common subexpressions; and the Jacobian's equations by the
+jaxengine functions on their tracebacks (where the program's size comes from).
 """
 
 from __future__ import annotations
@@ -41,16 +42,39 @@ EVENTS = {
 
 def equations(jaxpr) -> int:
     """Equations of a jaxpr, those of its sub-jaxprs (loops, conds, custom rules) included."""
-    n = 0
-    for eqn in jaxpr.eqns:
-        n += 1
-        for param in eqn.params.values():
-            for sub in param if isinstance(param, (list, tuple)) else [param]:
-                if hasattr(sub, "eqns"):
-                    n += equations(sub)
-                elif hasattr(getattr(sub, "jaxpr", None), "eqns"):
-                    n += equations(sub.jaxpr)
-    return n
+    return sum(1 + sum(equations(sub) for sub in sub_jaxprs(eqn)) for eqn in jaxpr.eqns)
+
+
+def sub_jaxprs(eqn):
+    """The jaxprs inside an equation's parameters (loops, conds, custom rules)."""
+    for param in eqn.params.values():
+        for sub in param if isinstance(param, (list, tuple)) else [param]:
+            if hasattr(sub, "eqns"):
+                yield sub
+            elif hasattr(getattr(sub, "jaxpr", None), "eqns"):
+                yield sub.jaxpr
+
+
+def equation_sources(jaxpr, largest: int = 15) -> dict:
+    """Equations of a jaxpr by jaxengine function, inclusive: each equation counts once
+    for every jaxengine function on its traceback (file:function), sub-jaxprs included."""
+    counts = collections.Counter()
+
+    def walk(jaxpr):
+        for eqn in jaxpr.eqns:
+            frames = eqn.source_info.traceback.frames if eqn.source_info.traceback else []
+            counts.update(
+                {
+                    f"{f.file_name.split('jaxengine/')[-1]}:{f.function_name}"
+                    for f in frames
+                    if "/jaxengine/" in f.file_name
+                }
+            )
+            for sub in sub_jaxprs(eqn):
+                walk(sub)
+
+    walk(jaxpr)
+    return dict(counts.most_common(largest))
 
 
 def field_equations(engine, model_name: str) -> dict:
@@ -73,11 +97,11 @@ def field_equations(engine, model_name: str) -> dict:
         return S.vector_field(t, y, (engine, model, layout))
 
     t0 = jnp.asarray(0.1)
+    jacobian = jax.make_jaxpr(lambda t, y: linearise(field, t, y, active))(t0, y0).jaxpr
     return {
         "vector_field": equations(jax.make_jaxpr(field)(t0, y0).jaxpr),
-        "jacobian (linearise)": equations(
-            jax.make_jaxpr(lambda t, y: linearise(field, t, y, active))(t0, y0).jaxpr
-        ),
+        "jacobian (linearise)": equations(jacobian),
+        "jacobian by function (inclusive, largest)": equation_sources(jacobian),
     }
 
 
