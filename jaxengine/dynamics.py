@@ -224,7 +224,7 @@ def conrod_angle(engine: Engine, c: dict) -> jax.Array:
     return _chord_angle(*rod_ends(engine, c))
 
 
-def piston_point_from_pin(engine: Engine, pin, tilt, z, x_from_axis=0.0) -> jax.Array:
+def _piston_point_from_pin(engine: Engine, pin, tilt, z, x_from_axis=0.0) -> jax.Array:
     """`piston_point` from the pin centre (x, y) [m] and the tilt [rad] (`rod_ends`)."""
     local = jnp.stack([x_from_axis - engine.geometry.pin_offset, jnp.asarray(z)])
     # tilt > 0 moves points above the pin toward +x: a clockwise rotation about +z
@@ -234,7 +234,7 @@ def piston_point_from_pin(engine: Engine, pin, tilt, z, x_from_axis=0.0) -> jax.
 def piston_point(engine: Engine, c: dict, z, x_from_axis=0.0) -> jax.Array:
     """A point of the piston at height z above the pin and x_from_axis from the piston
     axis, m. The piston rotates about the pin by `tilt` (exact rotation)."""
-    return piston_point_from_pin(engine, gudgeon_pin(engine, c), c["tilt"], z, x_from_axis)
+    return _piston_point_from_pin(engine, gudgeon_pin(engine, c), c["tilt"], z, x_from_axis)
 
 
 def crank_cg(engine: Engine, c: dict) -> jax.Array:
@@ -253,7 +253,7 @@ def _points_and_big_end(engine: Engine, mechanism: Mechanism, q, crank=None):
     cp, pin = rod_ends(engine, c)
     # the rigid rod rides the chord frame: its mass centre a fixed distance from the big end
     rod_cg = cp + (m.conrod_cg_from_big_end / rod_chord(engine, c)) * (pin - cp)
-    piston_cg = piston_point_from_pin(engine, pin, c["tilt"], -m.piston_cg_below_pin)
+    piston_cg = _piston_point_from_pin(engine, pin, c["tilt"], -m.piston_cg_below_pin)
     points = jnp.concatenate(
         [
             rod_cg,

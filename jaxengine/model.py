@@ -64,12 +64,6 @@ def make_model(engine: Engine, mechanism: Mechanism, drive: str = "dynamometer")
     )
 
 
-def crown_height(engine: Engine) -> jax.Array:
-    """Height above the pin [m] where the gas force is applied, on the piston axis
-    (the ring belt; any point on the axis gives the same force and pin moment)."""
-    return engine.ring.height_above_pin
-
-
 class Evaluation(eqx.Module):
     """Forces and diagnostics at one state."""
 
@@ -131,34 +125,40 @@ def applied_points(engine: Engine, model: Model, q, qd) -> Points:
     """The coordinates where the applied forces act, from one forward-mode Jacobian of
     the kinematics (not a derivative trace per point):
 
-        crown, ring      piston axis at the crown's and the ring's height, y [m] (gas
-                         force, ring friction: axial);
+        ring_belt        piston axis at the ring's height, y [m]: where the ring friction
+                         and the gas force act (axial; any point on the axis gives the gas
+                         force the same generalised force);
         skirt            (2,) the thrust and anti-thrust skirt surface points at mid-skirt,
-                         y [m] (their friction; on the axis unless skirt_friction_moment);
+                         y [m] (their friction); one point on the axis, (1,), unless
+                         skirt_friction_moment;
         pin              (2,) gudgeon pin centre (x, y) [m];
         journals         (3, 2) main journal centres from the nominal axis (x, y) [m];
         journal_turns    (3,) rotation of the crank at each journal [rad] (friction torque);
         flywheel_tilt    nodding of the flywheel about x [rad].
 
-    Only the entries the mechanism uses: no ring without conjunctions, no skirt without
-    secondary motion and conjunctions, no journals without journal motion."""
+    Only the entries the mechanism uses: no skirt without secondary motion and
+    conjunctions, no journals without journal motion."""
     mech = model.mechanism
 
     def points(q):
         c = _coords(model, q)
         pin = dynamics.gudgeon_pin(engine, c)
+        cos, sin = jnp.cos(c["tilt"]), jnp.sin(c["tilt"])
 
         def on_piston(z, x_from_axis=0.0):
-            return dynamics.piston_point_from_pin(engine, pin, c["tilt"], z, x_from_axis)[1]
+            """y of a piston point (`dynamics._piston_point_from_pin`), the tilt's cos, sin
+            shared."""
+            return pin[1] - sin * (x_from_axis - engine.geometry.pin_offset) + cos * z
 
-        out = {"crown": on_piston(crown_height(engine)), "pin": pin}
-        if mech.conjunctions:
-            out["ring"] = on_piston(engine.ring.height_above_pin)
+        out = {"ring_belt": on_piston(engine.ring.height_above_pin), "pin": pin}
         if mech.conjunctions and mech.secondary_motion:
             skirt = engine.skirt
             z_mid = skirt.top_above_pin - 0.5 * skirt.length
-            arm = 0.5 * engine.geometry.bore if mech.skirt_friction_moment else 0.0
-            out["skirt"] = jnp.stack([on_piston(z_mid, side * arm) for side in SKIRT_SIDES])
+            if mech.skirt_friction_moment:
+                arm = 0.5 * engine.geometry.bore
+                out["skirt"] = jnp.stack([on_piston(z_mid, side * arm) for side in SKIRT_SIDES])
+            else:
+                out["skirt"] = on_piston(z_mid)[None]
         if mech.journal_motion:
             axis = jnp.stack([engine.geometry.crank_offset, jnp.zeros((), q.dtype)])
             out["journals"] = jnp.stack(
@@ -219,8 +219,8 @@ def _ring(engine: Engine, points: Points, h_ring, p_gas, piston_velocity, channe
         thermal.viscosity, u, h_ring, h_rate, ring, engine.surfaces, circumference
     )
 
-    force = points.force("ring", res.friction)
-    powers["ring"] = res.friction * points.velocity["ring"]
+    force = points.force("ring_belt", res.friction)
+    powers["ring"] = res.friction * points.velocity["ring_belt"]
     channels.update(
         ring_film=h_ring,
         ring_load_hydro=res.hydro_load,
@@ -283,8 +283,9 @@ def _skirt(engine: Engine, model, points: Points, qd, c, cd, piston_velocity, ch
     total = normal
     for k, name in enumerate(("thrust", "antithrust")):
         if mech.conjunctions:
-            total = total + res.friction[k] * points.jacobian["skirt"][k]
-            powers[f"skirt_{name}"] = res.friction[k] * points.velocity["skirt"][k]
+            j = k if mech.skirt_friction_moment else 0  # `applied_points`: one point on axis
+            total = total + res.friction[k] * points.jacobian["skirt"][j]
+            powers[f"skirt_{name}"] = res.friction[k] * points.velocity["skirt"][j]
         channels.update(
             {
                 f"skirt_{name}_film": res.min_film[k],
@@ -406,8 +407,8 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
     gas_force = -(p - engine.combustion.crankcase_pressure) * area
 
     points = applied_points(engine, model, q, qd)
-    q_total = points.force("crown", gas_force)
-    powers = {"gas": gas_force * points.velocity["crown"]}
+    q_total = points.force("ring_belt", gas_force)
+    powers = {"gas": gas_force * points.velocity["ring_belt"]}
     pin, pin_velocity = points.value["pin"], points.velocity["pin"]
     channels = {
         "gas_pressure": p,

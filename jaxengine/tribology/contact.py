@@ -75,40 +75,45 @@ _TABLE_LAM = np.linspace(_TABLE_LO, _TABLE_HI, round((_TABLE_HI - _TABLE_LO) / _
 
 
 def _build_table(n: float):
+    """(Hermite coefficients of g_n on the table, g_n' at its first node)."""
     log_f = _log_f_quadrature_numpy(n, _TABLE_LAM)
     log_lower = _log_f_quadrature_numpy(n - 1.0, _TABLE_LAM)
     g = log_f + 0.5 * _TABLE_LAM**2
     slope = _TABLE_LAM - n * np.exp(log_lower - log_f)
-    return jnp.asarray(g), jnp.asarray(slope)
+    return jnp.asarray(hermite_coefficients(g, slope, _TABLE_STEP)), float(slope[0])
+
+
+def hermite_coefficients(values, slopes, step: float) -> np.ndarray:
+    """Power-basis coefficients (a, b, c, d) of the cubic Hermite interpolant of nodal
+    `values` and `slopes` (d value / dx) on a uniform grid of spacing `step`, one row per
+    interval: p = a + t (b + t (c + t d)), t in [0, 1] across it (NumPy, (nodes - 1, 4))."""
+    values, slopes = np.asarray(values, np.float64), np.asarray(slopes, np.float64) * step
+    v0, v1, s0, s1 = values[:-1], values[1:], slopes[:-1], slopes[1:]
+    return np.stack([v0, s0, 3 * (v1 - v0) - 2 * s0 - s1, 2 * (v0 - v1) + s0 + s1], axis=1)
 
 
 _TABLES = {2.0: _build_table(2.0), 2.5: _build_table(2.5)}
 
 
-def uniform_hermite(x, lo, step, values, slopes):
-    """Cubic Hermite interpolant at x of nodal `values` and `slopes` (d value / dx) on the
-    uniform grid lo + k step, k = 0 .. len - 1 (static tables). C^1; beyond the grid the
-    end cubics extrapolate. Error O(step^4) times the fourth derivative."""
+def uniform_hermite(x, lo, step, coefficients):
+    """Cubic Hermite interpolant at x on the uniform grid lo + k step from its
+    `hermite_coefficients` (a constant jax array): one gather of the interval's row and Horner's
+    rule. C^1; beyond the grid the end cubics extrapolate. Error O(step^4) times the
+    fourth derivative."""
     s = (x - lo) / step
-    i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, values.shape[0] - 2)
+    i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, coefficients.shape[0] - 1)
     t = s - i
-    v0, v1, s0, s1 = values[i], values[i + 1], slopes[i] * step, slopes[i + 1] * step
-    t2, t3 = t * t, t * t * t
-    return (
-        (2 * t3 - 3 * t2 + 1) * v0
-        + (t3 - 2 * t2 + t) * s0
-        + (-2 * t3 + 3 * t2) * v1
-        + (t3 - t2) * s1
-    )
+    a, b, c, d = jnp.moveaxis(coefficients[i], -1, 0)
+    return a + t * (b + t * (c + t * d))
 
 
 def _f_table(n: float, lam):
     """F_n(lam) from the Hermite table of g_n (lam beyond the table: g_n extrapolated
     linearly below, F underflows to 0 above)."""
-    g_tab, s_tab = _TABLES[n]
-    g = uniform_hermite(jnp.clip(lam, _TABLE_LO, _TABLE_HI), _TABLE_LO, _TABLE_STEP, g_tab, s_tab)
+    coefficients, first_slope = _TABLES[n]
+    g = uniform_hermite(jnp.clip(lam, _TABLE_LO, _TABLE_HI), _TABLE_LO, _TABLE_STEP, coefficients)
     below = jnp.minimum(lam - _TABLE_LO, 0.0)  # linear extrapolation of g below the table
-    g = g + below * s_tab[0]
+    g = g + below * first_slope
     return jnp.exp(g - 0.5 * lam**2)
 
 

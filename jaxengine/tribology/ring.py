@@ -46,6 +46,7 @@ from .contact import (
     asperity_area,
     asperity_load,
     conjunction_friction,
+    hermite_coefficients,
     smooth_floor,
     uniform_hermite,
 )
@@ -125,7 +126,7 @@ _RUPTURE_NEWTON_STEPS = 6
 # 4e-11 at 801 nodes), checked against brentq roots in tests/test_ring.py.
 _RUPTURE_NODES = 4097
 _RUPTURE_STEP = math.pi / (_RUPTURE_NODES - 1)
-_RUPTURE_U, _RUPTURE_SLOPE = (jnp.asarray(a) for a in _rupture_table(_RUPTURE_NODES))
+_RUPTURE_TABLE = jnp.asarray(hermite_coefficients(*_rupture_table(_RUPTURE_NODES), _RUPTURE_STEP))
 
 
 def rupture_angle(chi):
@@ -148,7 +149,7 @@ def rupture_angle(chi):
     """
     # No clip of chi: its derivative stays exact at chi = +-pi/2, which U = 0 reaches.
     chi = jnp.asarray(chi, jnp.float64)
-    return uniform_hermite(chi, -0.5 * math.pi, _RUPTURE_STEP, _RUPTURE_U, _RUPTURE_SLOPE)
+    return uniform_hermite(chi, -0.5 * math.pi, _RUPTURE_STEP, _RUPTURE_TABLE)
 
 
 def _load_shape(u):
