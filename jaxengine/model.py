@@ -129,8 +129,8 @@ def applied_points(engine: Engine, model: Model, q, qd) -> Points:
                          and the gas force act (axial; any point on the axis gives the gas
                          force the same generalised force);
         skirt            (2,) the thrust and anti-thrust skirt surface points at mid-skirt,
-                         y [m] (their friction); one point on the axis, (1,), unless
-                         skirt_friction_moment;
+                         y [m] (their friction); without skirt_friction_moment both are
+                         the point on the axis, computed once;
         pin              (2,) gudgeon pin centre (x, y) [m];
         journals         (3, 2) main journal centres from the nominal axis (x, y) [m];
         journal_turns    (3,) rotation of the crank at each journal [rad] (friction torque);
@@ -158,7 +158,7 @@ def applied_points(engine: Engine, model: Model, q, qd) -> Points:
                 arm = 0.5 * engine.geometry.bore
                 out["skirt"] = jnp.stack([on_piston(z_mid, side * arm) for side in SKIRT_SIDES])
             else:
-                out["skirt"] = on_piston(z_mid)[None]
+                out["skirt"] = jnp.broadcast_to(on_piston(z_mid), (len(SKIRT_SIDES),))
         if mech.journal_motion:
             axis = jnp.stack([engine.geometry.crank_offset, jnp.zeros((), q.dtype)])
             out["journals"] = jnp.stack(
@@ -283,9 +283,8 @@ def _skirt(engine: Engine, model, points: Points, qd, c, cd, piston_velocity, ch
     total = normal
     for k, name in enumerate(("thrust", "antithrust")):
         if mech.conjunctions:
-            j = k if mech.skirt_friction_moment else 0  # `applied_points`: one point on axis
-            total = total + res.friction[k] * points.jacobian["skirt"][j]
-            powers[f"skirt_{name}"] = res.friction[k] * points.velocity["skirt"][j]
+            total = total + res.friction[k] * points.jacobian["skirt"][k]
+            powers[f"skirt_{name}"] = res.friction[k] * points.velocity["skirt"][k]
         channels.update(
             {
                 f"skirt_{name}_film": res.min_film[k],
