@@ -334,6 +334,64 @@ def _rod_frame_kinetic(rod: RodModes, frame, frame_rate, s, s_rate):
     return coupling + own + 0.5 * theta_rate**2 * (s @ rod.softening @ s)
 
 
+def _turn_left(vec):
+    """e_z x vec for a plane vector: (-vec_y, vec_x) (d R(theta)/d theta = R(theta) of it)."""
+    return jnp.stack([-vec[1], vec[0]])
+
+
+def _rod_frame_terms(rod: RodModes, frame, frame_rate, s, s_rate):
+    """Lagrange's terms of `_rod_frame_kinetic` in its coordinates p = (big end c [m],
+    chord angle theta [rad], s): (K, b) with d/dt dT/dp' - dT/dp = K p'' - b, in closed
+    form (dT is quadratic in p'; the same terms as `_kinetic_terms` of it, fewer
+    operations under the solver's derivatives).
+
+    With R = R(theta), u = R^T c' (the big end's velocity in body axes), J = e_z x,
+    a = C1 s, w = theta' a_xy + C2_xy s' (C_xy: rows 0-1 of C, C_t: row 2):
+    K_cc = 0, K_c,theta = R a_xy, K_c,s = R C2_xy, K_theta,theta = 2 a_t + s^T S s,
+    K_theta,s = C2_t + G s, K_ss = M_s; and b = dT/dp - (d/dt dT/dp' at p'' = 0):
+    b_c = -theta' R (J w + C1_xy s'),
+    b_theta = -(J u) . C2_xy s' - u . C1_xy s' - theta' (2 C1_t . s' + s'^T (S + S^T) s)
+    - s'^T G s',
+    b_s = theta' C1_xy^T u + theta'^2 C1_t + theta' (G^T - G) s' + theta'^2 (S + S^T) s / 2
+    + theta' C2_xy^T J u.
+    """
+    theta, theta_rate = frame[2], frame_rate[2]
+    c1, c2 = rod.spin_coupling, rod.frame_coupling
+    softening = rod.softening + rod.softening.T
+    a = c1 @ s
+    c2_s_rate = c2[:2] @ s_rate
+    c1_s_rate = c1[:2] @ s_rate
+    cos, sin = jnp.cos(theta), jnp.sin(theta)
+    rotation = jnp.stack([jnp.stack([cos, -sin]), jnp.stack([sin, cos])])
+    u = rotation.T @ frame_rate[:2]
+    turned_u = _turn_left(u)
+    w = theta_rate * a[:2] + c2_s_rate
+    g_s = rod.coriolis @ s
+    rotated_c2 = rotation @ c2[:2]
+    k_c_theta = rotation @ a[:2]
+    k_theta_theta = 2.0 * a[2] + s @ rod.softening @ s
+    k_theta_s = c2[2] + g_s
+    top = jnp.concatenate([jnp.zeros((2, 2), s.dtype), k_c_theta[:, None], rotated_c2], axis=1)
+    middle = jnp.concatenate([k_c_theta, k_theta_theta[None], k_theta_s])[None]
+    bottom = jnp.concatenate(
+        [rotated_c2.T, k_theta_s[:, None], 0.5 * (rod.mass + rod.mass.T)], axis=1
+    )
+    mass = jnp.concatenate([top, middle, bottom])
+    b_c = -theta_rate * (rotation @ (_turn_left(w) + c1_s_rate))
+    b_theta = (
+        -turned_u @ c2_s_rate
+        - u @ c1_s_rate
+        - theta_rate * (2.0 * c1[2] @ s_rate + s_rate @ softening @ s)
+        - s_rate @ rod.coriolis @ s_rate
+    )
+    b_s = (
+        theta_rate * (c1[:2].T @ u + c2[:2].T @ turned_u)
+        + theta_rate**2 * (c1[2] + 0.5 * softening @ s)
+        + theta_rate * ((rod.coriolis.T - rod.coriolis) @ s_rate)
+    )
+    return mass, jnp.concatenate([b_c, b_theta[None], b_s])
+
+
 def _rod_kinetic(
     engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod: RodModes | None = None
 ):
@@ -417,7 +475,7 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=
     the rotor's terms by autodiff of its Lagrangian (`_kinetic_terms`).
 
     The elastic rod's dT(p, p') is written in its own coordinates p = (chord frame, s)
-    (`_rod_frame_kinetic`); with G = dp/dq (p' = G q', p'' = G q'' + G' q'), Lagrange's
+    (`_rod_frame_kinetic`, its terms in closed form by `_rod_frame_terms`); with G = dp/dq (p' = G q', p'' = G q'' + G' q'), Lagrange's
     operator transforms as E_q[T] = G^T E_p[T] (the G' terms of d/dt dT/dq' and of dT/dq
     cancel: d(G q')/dq = G' by the symmetry of second derivatives), so its terms are
     G^T M_p G and G^T (b_p - M_p G' q'), with G and G' q' of the frame rows of J and
@@ -451,11 +509,8 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=
         to_p = jnp.concatenate([jac[1], jac[0][2:3], select_s])  # G = dp/dq
         p = jnp.concatenate([values[1], values[0][2:3], named(mechanism, q)["rod"]])
         p_convective = jnp.concatenate([convective[1], convective[0][2:3], jnp.zeros(n_s, q.dtype)])
-
-        def rod_kinetic(p, pd):
-            return _rod_frame_kinetic(rod, p[:3], pd[:3], p[3:], pd[3:])
-
-        rod_mass, rod_b = _kinetic_terms(rod_kinetic, p, to_p @ qd)
+        pd = to_p @ qd
+        rod_mass, rod_b = _rod_frame_terms(rod, p[:3], pd[:3], p[3:], pd[3:])
         mass = mass + to_p.T @ rod_mass @ to_p
         h = h + to_p.T @ (rod_b - rod_mass @ p_convective)
     h = h - jax.grad(lambda q: strain_energy(mechanism, q, crank, rod))(q)

@@ -111,6 +111,27 @@ def test_rod_kinetic_energy_is_the_fe_velocity_fields(engine, rod):
         np.testing.assert_allclose(float(model), float(full), rtol=1e-9)
 
 
+def test_rod_frame_terms_are_the_lagrangian_of_its_kinetic_energy(rod):
+    """The closed-form (K, b) of `_rod_frame_terms` against autodiff of
+    `_rod_frame_kinetic` (d^2T/dp'^2, dT/dp - (d^2T/dp' dp) p'), at deflections and rates
+    large enough that every term of the closed form shows."""
+    rng = np.random.default_rng(7)
+    n = rod.size
+    scale = np.r_[0.05, 0.05, 1.0, 1e-3 * np.ones(n)]
+    rate_scale = np.r_[10.0, 10.0, 300.0, 3.0 * np.ones(n)]
+
+    def kinetic(p, pd):
+        return dynamics._rod_frame_kinetic(rod, p[:3], pd[:3], p[3:], pd[3:])
+
+    for _ in range(4):
+        p = jnp.asarray(rng.normal(size=3 + n) * scale)
+        pd = jnp.asarray(rng.normal(size=3 + n) * rate_scale)
+        mass_ref, b_ref = dynamics._kinetic_terms(kinetic, p, pd)
+        mass, b = dynamics._rod_frame_terms(rod, p[:3], pd[:3], p[3:], pd[3:])
+        np.testing.assert_allclose(mass, mass_ref, rtol=0, atol=1e-13 * np.abs(mass_ref).max())
+        np.testing.assert_allclose(b, b_ref, rtol=0, atol=1e-13 * np.abs(b_ref).max())
+
+
 def test_lagrange_terms_equal_the_brute_force_lagrangian(engine, rod):
     """`lagrange_terms` writes the rod's elastic kinetic energy in its chord-frame
     coordinates and projects their Lagrange terms; the brute force differentiates the
