@@ -348,9 +348,10 @@ def reverse_adjoint(numerics: Numerics) -> diffrax.RecursiveCheckpointAdjoint:
 
 
 @eqx.filter_jit
-def _transient_cycle(engine, mechanism, drive, numerics, y0):
-    """One cycle from y0 (saving the output grid). Returns (grid + final states, code, steps)."""
-    model, layout = setup(engine, mechanism, drive)
+def _transient_cycle(engine, model, layout, numerics, y0):
+    """One cycle from y0 (saving the output grid). Returns (grid + final states, code, steps).
+    The model and layout come from `_start`'s program: the set-up (the elastic bodies'
+    modes, the pressure table) is compiled and run once, not in every cycle's program."""
     if numerics.adjoint == "discrete":
         return _transient_cycle_discrete_adjoint(engine, model, layout, numerics, y0)
     adjoint = reverse_adjoint(numerics)
@@ -386,15 +387,15 @@ def _transient_cycle_discrete_adjoint(engine, model, layout, numerics, y0):
 
 @eqx.filter_jit
 def _start(engine, mechanism, drive):
-    """(layout, initial state) of a transient run: one compiled program, not the eager
-    operations of the model's set-up (hundreds of small compilations for elastic bodies)."""
-    _, layout = setup(engine, mechanism, drive)
-    return layout, initial_state(engine, layout)
+    """(model, layout, initial state) of a transient run: one compiled program, not the
+    eager operations of the model's set-up (hundreds of small compilations for elastic
+    bodies)."""
+    model, layout = setup(engine, mechanism, drive)
+    return model, layout, initial_state(engine, layout)
 
 
 @eqx.filter_jit
-def _assemble(engine, mechanism, drive, numerics, y0, ys, n_acc, n_rej, residual):
-    model, layout = setup(engine, mechanism, drive)
+def _assemble(engine, model, layout, numerics, y0, ys, n_acc, n_rej, residual):
     return assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics)
 
 
@@ -559,19 +560,19 @@ def simulate(
     else:
         if cycles < 1:
             raise ValueError(f"cycles={cycles}: allowed cycles >= 1")
-        layout, y0 = _start(engine, mechanism, drive)
+        model, layout, y0 = _start(engine, mechanism, drive)
         codes = []
         for k in range(cycles):
             if k:
                 y0 = reset_energies(layout, ys[-1])
-            ys, code, n_acc, n_rej = _transient_cycle(engine, mechanism, drive, numerics, y0)
+            ys, code, n_acc, n_rej = _transient_cycle(engine, model, layout, numerics, y0)
             codes.append(code)
             if progress is not None:
                 progress(k + 1, cycles)
             if not isinstance(code._value, jax.core.Tracer) and code != diffrax.RESULTS.successful:
                 break  # later cycles would start from a failed state; report this one
         residual = None
-        out = _assemble(engine, mechanism, drive, numerics, y0, ys, n_acc, n_rej, None)
+        out = _assemble(engine, model, layout, numerics, y0, ys, n_acc, n_rej, None)
     result = make_result(out, ys[: numerics.n_save], codes, residual, numerics)
     if result.failure:
         where = _last_finite_point(engine, ys[: numerics.n_save], numerics)
