@@ -335,7 +335,8 @@ def _rod_frame_kinetic(rod: RodModes, frame, frame_rate, s, s_rate):
 
 
 def _turn_left(vec):
-    """e_z x vec for a plane vector: (-vec_y, vec_x) (d R(theta)/d theta = R(theta) of it)."""
+    """e_z x vec for a plane vector: (-vec_y, vec_x); d(R(theta) v)/d theta = R(theta)
+    applied to e_z x v."""
     return jnp.stack([-vec[1], vec[0]])
 
 
@@ -475,12 +476,13 @@ def lagrange_terms(engine: Engine, mechanism: Mechanism, q, qd, crank=None, rod=
     the rotor's terms by autodiff of its Lagrangian (`_kinetic_terms`).
 
     The elastic rod's dT(p, p') is written in its own coordinates p = (chord frame, s)
-    (`_rod_frame_kinetic`, its terms in closed form by `_rod_frame_terms`); with G = dp/dq (p' = G q', p'' = G q'' + G' q'), Lagrange's
-    operator transforms as E_q[T] = G^T E_p[T] (the G' terms of d/dt dT/dq' and of dT/dq
-    cancel: d(G q')/dq = G' by the symmetry of second derivatives), so its terms are
-    G^T M_p G and G^T (b_p - M_p G' q'), with G and G' q' of the frame rows of J and
-    J' q'. The frame's kinematics is then differentiated twice, as the mass centres are,
-    not under the four nested derivatives of autodiff of dT(q, q').
+    (`_rod_frame_kinetic`; its terms there in closed form, `_rod_frame_terms`); with
+    G = dp/dq (p' = G q', p'' = G q'' + G' q'), Lagrange's operator transforms as
+    E_q[T] = G^T E_p[T] (the G' terms of d/dt dT/dq' and of dT/dq cancel: d(G q')/dq = G'
+    by the symmetry of second derivatives), so its terms are G^T M_p G and
+    G^T (b_p - M_p G' q'), with G and G' q' of the frame rows of J and J' q'. The frame's
+    kinematics is then differentiated twice, as the mass centres are, not under the four
+    nested derivatives of autodiff of dT(q, q').
 
     Returns:
         (M, h).

@@ -188,7 +188,7 @@ def tangent_numerics(numerics: Numerics) -> Numerics:
 
 
 class _Tangents(eqx.Module):
-    """Residuals of `periodic_orbit`'s forward rule: the tangents of the kept cycle."""
+    """Residuals of `implicit_orbit`'s forward rule: the tangents of the kept cycle."""
 
     z: jax.Array  # the orbit
     ys_dz: jax.Array  # (n_z, *ys.shape): d ys / d z_j
@@ -210,19 +210,29 @@ def _spliced(leaves, treedef, active, flat):
     return jax.tree.unflatten(treedef, new)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(1, 2, 3))
-def periodic_orbit(engine, mechanism, drive, numerics) -> Orbit:
-    """The periodic orbit of the engine and its kept cycle (implicitly differentiable)."""
+def find_orbit(engine, mechanism, drive, numerics) -> Orbit:
+    """The periodic orbit of the engine and its kept cycle, not differentiated (Broyden's
+    search on stop_gradient(engine)); `implicit_orbit` gives it its derivative."""
     return _broyden(engine, mechanism, drive, numerics)
 
 
-def _orbit_fwd(engine, mechanism, drive, numerics):
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3, 4))
+def implicit_orbit(engine, orbit: Orbit, mechanism, drive, numerics) -> Orbit:
+    """`orbit` (`find_orbit` of this engine), differentiable with respect to the engine by
+    the implicit function theorem (module docstring): the identity on the orbit, whose
+    forward rule runs only the tangent pass through the kept cycle. The search is not in
+    the differentiated program, so a gradient's program does not compile it again (the
+    forward run's program is reused)."""
+    return orbit
+
+
+def _orbit_fwd(engine, orbit, mechanism, drive, numerics):
     is_record = lambda x: isinstance(x, CustomVJPPrimal)  # noqa: E731
     records = jax.tree.leaves(engine, is_leaf=is_record)
     engine = custom_vjp_primal_tree_values(engine)
+    orbit = custom_vjp_primal_tree_values(orbit)
     leaves, treedef = jax.tree.flatten(engine)
     active = tuple(i for i, r in enumerate(records) if r.perturbed)
-    orbit = _broyden(engine, mechanism, drive, numerics)
 
     tight = tangent_numerics(numerics)
     p = jnp.concatenate([jnp.ravel(leaves[i]) for i in active] + [jnp.zeros(0)])
@@ -302,7 +312,7 @@ def _orbit_bwd(mechanism, drive, numerics, saved, cotangent):
     lam = jnp.linalg.solve(jacobian.T, -z_total)
     p_bar = jnp.tensordot(saved.ys_dp, ys_bar, axes=ys_bar.ndim) + saved.f_dp @ lam
     leaves, treedef = jax.tree.flatten(saved.zero_engine)
-    return (_spliced(leaves, treedef, saved.active, p_bar),)
+    return _spliced(leaves, treedef, saved.active, p_bar), None  # orbit: no cotangent
 
 
-periodic_orbit.defvjp(_orbit_fwd, _orbit_bwd, symbolic_zeros=True)
+implicit_orbit.defvjp(_orbit_fwd, _orbit_bwd, symbolic_zeros=True)

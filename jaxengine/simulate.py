@@ -400,12 +400,22 @@ def _assemble(engine, model, layout, numerics, y0, ys, n_acc, n_rej, residual):
 
 
 @eqx.filter_jit
-def _periodic_cycle(engine, mechanism, drive, numerics):
-    """Periodic orbit by shooting and its kept cycle; one compiled program."""
-    from .periodic import periodic_orbit
+def _orbit_search(engine, mechanism, drive, numerics):
+    """Periodic orbit by shooting and its kept cycle (`periodic.find_orbit`); one compiled
+    program, the same whether or not the run is differentiated."""
+    from .periodic import find_orbit
+
+    return find_orbit(engine, mechanism, drive, numerics)
+
+
+@eqx.filter_jit
+def _periodic_cycle(engine, mechanism, drive, numerics, orbit):
+    """The channels of the orbit's kept cycle; the orbit's derivative with respect to the
+    engine by `periodic.implicit_orbit` (its tangent pass is in this program)."""
+    from .periodic import implicit_orbit
 
     model, layout = setup(engine, mechanism, drive)
-    orbit = periodic_orbit(engine, mechanism, drive, numerics)
+    orbit = implicit_orbit(engine, orbit, mechanism, drive, numerics)
     y0 = layout.with_periodic_part(initial_state(engine, layout), orbit.z)
     out = assemble(
         engine,
@@ -555,7 +565,8 @@ def simulate(
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")
     if cycles is None:
-        out, ys, code = _periodic_cycle(engine, mechanism, drive, numerics)
+        orbit = _orbit_search(jax.lax.stop_gradient(engine), mechanism, drive, numerics)
+        out, ys, code = _periodic_cycle(engine, mechanism, drive, numerics, orbit)
         codes, residual = [code], out[3]["periodicity_residual"]
     else:
         if cycles < 1:
