@@ -264,6 +264,41 @@ def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
     np.testing.assert_allclose(carried, through, rtol=1e-4)
 
 
+def _loops_outside_solves(jaxpr) -> int:
+    """While loops of a jaxpr that are not inside a `diffeqsolve` (sub-jaxprs included)."""
+    count = 0
+    for eqn in jaxpr.eqns:
+        if eqn.params.get("name") == "diffeqsolve":
+            continue
+        count += eqn.primitive.name == "while"
+        for param in eqn.params.values():
+            for sub in param if isinstance(param, (list, tuple)) else [param]:
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    count += _loops_outside_solves(inner)
+    return count
+
+
+def test_periodic_gradient_does_not_differentiate_the_orbit_search(engine, foundation):
+    """`jax.grad` of a periodic run: the orbit search (Broyden's loop) runs in its own
+    program on stop_gradient(engine), the one a forward run compiles, and the
+    differentiated `_periodic_cycle` holds the tangent pass (an ODE solve) but no search
+    loop of its own (`periodic.implicit_orbit`)."""
+
+    def mean_speed(x):
+        e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
+        return jnp.mean(je.simulate(e, **foundation).channels["speed"])
+
+    jaxpr = jax.make_jaxpr(jax.grad(mean_speed))(_GRADIENT_POINT).jaxpr
+    programs = [e for e in jaxpr.eqns if "name" in e.params]
+    names = [e.params["name"] for e in programs]
+    assert names.count("_orbit_search") == 1
+    cycles = [e.params["jaxpr"].jaxpr for e in programs if e.params["name"] == "_periodic_cycle"]
+    assert cycles and all(_loops_outside_solves(j) == 0 for j in cycles)
+    search = programs[names.index("_orbit_search")].params["jaxpr"].jaxpr
+    assert _loops_outside_solves(search) >= 1  # the count sees Broyden's loop
+
+
 def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
     """jax.grad through a transient cycle (120 + 20 steps at rtol 1e-6): with 8 stored states
     most steps are recomputed several times, with the default (199) each once; same
