@@ -367,16 +367,13 @@ def _rod_frame_terms(rod: RodModes, frame, frame_rate, s, s_rate):
     u = rotation.T @ frame_rate[:2]
     turned_u = _turn_left(u)
     w = theta_rate * a[:2] + c2_s_rate
-    g_s = rod.coriolis @ s
     rotated_c2 = rotation @ c2[:2]
     k_c_theta = rotation @ a[:2]
     k_theta_theta = 2.0 * a[2] + s @ rod.softening @ s
-    k_theta_s = c2[2] + g_s
+    k_theta_s = c2[2] + rod.coriolis @ s
     top = jnp.concatenate([jnp.zeros((2, 2), s.dtype), k_c_theta[:, None], rotated_c2], axis=1)
     middle = jnp.concatenate([k_c_theta, k_theta_theta[None], k_theta_s])[None]
-    bottom = jnp.concatenate(
-        [rotated_c2.T, k_theta_s[:, None], 0.5 * (rod.mass + rod.mass.T)], axis=1
-    )
+    bottom = jnp.concatenate([rotated_c2.T, k_theta_s[:, None], rod.mass], axis=1)  # M_s symmetric
     mass = jnp.concatenate([top, middle, bottom])
     b_c = -theta_rate * (rotation @ (_turn_left(w) + c1_s_rate))
     b_theta = (

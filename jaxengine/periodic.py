@@ -118,8 +118,10 @@ def _rms(x):
     return jnp.sqrt(jnp.mean(x**2))
 
 
-def _broyden(engine, mechanism, drive, numerics) -> Orbit:
-    """Broyden iterations on F(z) = 0 from the transient start (see the module docstring)."""
+def find_orbit(engine, mechanism, drive, numerics) -> Orbit:
+    """The periodic orbit and its kept cycle by Broyden iterations on F(z) = 0 from the
+    transient start (see the module docstring), not differentiated (on
+    stop_gradient(engine)); `implicit_orbit` gives it its derivative."""
     engine = jax.lax.stop_gradient(engine)
     model, layout = setup(engine, mechanism, drive)
     adjoint = diffrax.RecursiveCheckpointAdjoint()
@@ -208,12 +210,6 @@ def _spliced(leaves, treedef, active, flat):
         new[i] = flat[offset : offset + size].reshape(jnp.shape(leaves[i]))
         offset += size
     return jax.tree.unflatten(treedef, new)
-
-
-def find_orbit(engine, mechanism, drive, numerics) -> Orbit:
-    """The periodic orbit of the engine and its kept cycle, not differentiated (Broyden's
-    search on stop_gradient(engine)); `implicit_orbit` gives it its derivative."""
-    return _broyden(engine, mechanism, drive, numerics)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3, 4))
