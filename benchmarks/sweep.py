@@ -11,8 +11,10 @@ Not a timed test: run it by hand, e.g.
 With more than one device (CPU devices forced as above: one per core) each size is also
 run dealt out: the N designs split into one block per device, each block the same vmapped
 program on its own device, all dispatched before any is awaited (what `optim.sweep` does
-with whole chunks), so the cores run in parallel; XLA's CPU backend runs one program on
-about one core.
+with whole chunks). On GPUs the devices then run at once; on CPU they do not: XLA's CPU
+backend runs one program on about one core and returns from a program with a while loop
+only when it is done, so the blocks run in turn (one process per core under
+`jax.distributed` is what uses the cores; `optim.sweep`'s docstring).
 
 The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the

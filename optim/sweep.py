@@ -15,6 +15,13 @@ results are exchanged (`multihost_utils.process_allgather`), so every process re
 whole sweep and process 0 alone writes the file. Each chunk runs the single-device program
 on the same members whatever the number of devices or processes, so the results are
 bitwise those of the single-device sweep (tests/test_sharding.py).
+
+Where the devices of a round run at once: GPUs, whose programs are dispatched
+asynchronously. XLA's CPU backend returns from a program with a while loop only when it
+has finished, so forced CPU devices run a round's chunks one after the other, no faster
+than one device (docs/performance.md, "Sweeps"); to use every core of a CPU host, start
+one process per core under `jax.distributed` (README). Calling the chunks from threads
+instead deadlocks jaxlib 0.10's CPU client on these programs (measured, session 23).
 """
 
 from __future__ import annotations
@@ -98,10 +105,10 @@ def _run_chunk(names: tuple, options: tuple, engine, designs):
 def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | None]:
     """Run this process's blocks of one round, block j on local device j, and return
     their quantities (numpy, padded to `chunk` rows) in block order, None where a
-    device had no block. All blocks are dispatched before any is awaited, so the
-    devices run at once; each block is the single-device program on its own device,
-    so a member's result does not depend on how many devices or processes share the
-    sweep."""
+    device had no block. All blocks are dispatched before any is awaited (on GPUs the
+    devices then run at once; on CPU each call returns when its block is done); each
+    block is the single-device program on its own device, so a member's result does not
+    depend on how many devices or processes share the sweep."""
     running = []
     for rows, device in zip(blocks, devices, strict=False):
         block = designs[rows]
@@ -173,7 +180,8 @@ def sweep(
         max_chunks: stop after this many chunks in this call (an interruption).
         progress: show a tqdm progress bar on stderr.
         devices: this process's devices (default: all local devices); each runs whole
-            chunks, one at a time, side by side with the others.
+            chunks, one at a time (side by side with the others on GPUs; in turn on
+            CPU devices, module docstring).
 
     Returns:
         The sweep as `load_sweep` gives it.
