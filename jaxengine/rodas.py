@@ -101,20 +101,39 @@ def linearise(field, t0, y0, active=None):
     """f(t0, y0), J = df/dy and f_t = df/dt of field(t, y), by forward mode (one vmapped
     jvp per column) over the columns `active` (static indices; None: all). The other
     columns of J are zero."""
+    f0, jac, f_t, _ = linearise_along(lambda t, y, _: field(t, y), t0, y0, (), active)
+    return f0, jac, f_t
+
+
+def linearise_along(field, t0, y0, args, active=None, along=None):
+    """`linearise` of field(t, y, args) (args a tuple of arrays), and with `along` =
+    (dy (P, n), dargs: a tuple like args, each entry's tangents with a leading axis P)
+    also the P directional derivatives df(t0, y0, args)[0, dy_p, dargs_p] (P, n) (None
+    without `along`), all from one vmapped jvp: the P directions are P more lanes of
+    the columns' batch."""
     n = y0.size
     columns = tuple(range(n)) if active is None else active
     index = jnp.asarray(columns)
-    basis_y = jnp.zeros((len(columns) + 1, n), y0.dtype)
-    basis_y = basis_y.at[jnp.arange(len(columns)), index].set(1.0)
-    basis_t = jnp.zeros((len(columns) + 1,), y0.dtype).at[-1].set(1.0)
+    k = len(columns) + 1  # the active columns and d/dt
+    p = 0 if along is None else along[0].shape[0]
+    basis_y = jnp.zeros((k, n), y0.dtype).at[jnp.arange(k - 1), index].set(1.0)
+    basis_t = jnp.zeros((k + p,), y0.dtype).at[k - 1].set(1.0)
+    if along is None:
+        dy, dargs = basis_y, tuple(jnp.zeros((k,) + jnp.shape(a), y0.dtype) for a in args)
+    else:
+        dy = jnp.concatenate([basis_y, along[0]])
+        dargs = tuple(
+            jnp.concatenate([jnp.zeros((k,) + jnp.shape(a), d.dtype), d])
+            for a, d in zip(args, along[1], strict=True)
+        )
 
-    def directional(dt, dy):
-        return jax.jvp(field, (t0, y0), (dt, dy))
+    def directional(dt, dy, dargs):
+        return jax.jvp(field, (t0, y0, args), (dt, dy, dargs))
 
     with narrow.narrowed():  # blocks of few inputs carry the tangents as J_block @ d inputs
-        f0, tangents = jax.vmap(directional, out_axes=(None, 0))(basis_t, basis_y)
-    jac = jnp.zeros((n, n), y0.dtype).at[:, index].set(tangents[:-1].T)
-    return f0, jac, tangents[-1]
+        f0, tangents = jax.vmap(directional, out_axes=(None, 0))(basis_t, dy, dargs)
+    jac = jnp.zeros((n, n), y0.dtype).at[:, index].set(tangents[: k - 1].T)
+    return f0, jac, tangents[k - 1], None if along is None else tangents[k:]
 
 
 def traced_once(step):

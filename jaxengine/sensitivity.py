@@ -50,7 +50,7 @@ from jax.extend import core as jcore
 
 from . import rosw
 from .narrow import narrowed
-from .rodas import linearise, traced_once
+from .rodas import linearise_along, traced_once
 
 
 class SensitivityInterpolation(diffrax.AbstractLocalInterpolation):
@@ -114,8 +114,6 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
         def field(t, y, a):
             return terms.vf(t, (y, None), (a, None))[0]
 
-        _, jac, f_t = linearise(lambda t, y: field(t, y, field_args), t0, y, self.active)
-
         leaves, treedef = jax.tree.flatten(field_args)
         live = tuple(i for i, d in enumerate(args_tangents) if d is not None)
 
@@ -125,18 +123,28 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
                 full[i] = v
             return jax.tree.unflatten(treedef, full)
 
-        def stages(y, live_values):
-            a = with_live(live_values)
-            return rosw.stages(lambda t, z: field(t, z, a), t0, y, h, field(t0, y, a), jac, f_t)
-
         live_values = tuple(leaves[i] for i in live)
         live_tangents = tuple(args_tangents[i] for i in live)
+        # J, f_t and the first stage's tangents df(t0, y)[S, d args] from one vmapped
+        # jvp; the stages' jvp below then takes f0's tangents as given
+        f0, jac, f_t, df0 = linearise_along(
+            lambda t, z, values: field(t, z, with_live(values)),
+            t0,
+            y,
+            live_values,
+            self.active,
+            along=(s, live_tangents),
+        )
 
-        def along(ds, da):
-            return jax.jvp(stages, (y, live_values), (ds, da))
+        def stages(y, live_values, f0):
+            a = with_live(live_values)
+            return rosw.stages(lambda t, z: field(t, z, a), t0, y, h, f0, jac, f_t)
+
+        def along(ds, da, df0):
+            return jax.jvp(stages, (y, live_values, f0), (ds, da, df0))
 
         with narrowed():  # the skirt block takes the P tangents through its few inputs
-            us, dus = jax.vmap(along, out_axes=(None, 0))(s, live_tangents)
+            us, dus = jax.vmap(along, out_axes=(None, 0))(s, live_tangents, df0)
         solution, dense = jnp.asarray(rosw.SOLUTION), jnp.asarray(rosw.DENSE)
         y1 = y + solution @ us
         s1 = s + jnp.einsum("i,pin->pn", solution, dus)

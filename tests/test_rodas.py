@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxengine import rodas
 from jaxengine.rodas import Rodas4
 from jaxengine.rosw import Ros34PW2
 
@@ -90,6 +91,45 @@ def test_active_columns_give_the_full_jacobian_result():
     full = _solve(_riccati, Y0, 2.0, dt=0.1).ys[-1]
     active = _solve(_riccati, Y0, 2.0, dt=0.1, solver=Rodas4(active=(0, 1))).ys[-1]
     np.testing.assert_allclose(np.asarray(active), np.asarray(full), rtol=0, atol=1e-15)
+
+
+def test_linearise_along_gives_jacobian_time_derivative_and_directional_derivatives():
+    """`linearise_along` of a field with arguments against central differences in t, in
+    each column of y, and along each of P directions (dy_p, dargs_p); the columns left
+    out of `active` are zero, and without `along` it is `linearise`."""
+
+    def field(t, y, args):
+        lam, w = args
+        return jnp.stack(
+            [lam * y[0] ** 2 * jnp.sin(t) - y[1], jnp.exp(-w[0] * y[1]) + w[1] * t * y[0], 0 * y[2]]
+        )
+
+    t0, y0 = 0.7, jnp.array([0.4, -0.3, 2.0])
+    args = (jnp.asarray(-1.3), jnp.array([0.8, 1.9]))
+    dy = jnp.array([[0.3, -1.0, 0.5], [0.0, 0.2, 0.0]])
+    dargs = (jnp.array([1.0, -0.5]), jnp.array([[0.1, 0.0], [-0.4, 2.0]]))
+    f0, jac, f_t, directional = rodas.linearise_along(
+        field, t0, y0, args, active=(0, 1), along=(dy, dargs)
+    )
+    h = 1e-6
+
+    def central(dt, d_y, d_args):
+        up = field(t0 + h * dt, y0 + h * d_y, jax.tree.map(lambda a, d: a + h * d, args, d_args))
+        down = field(t0 - h * dt, y0 - h * d_y, jax.tree.map(lambda a, d: a - h * d, args, d_args))
+        return (up - down) / (2 * h)
+
+    no_args = jax.tree.map(jnp.zeros_like, args)
+    np.testing.assert_allclose(f0, field(t0, y0, args), rtol=1e-15)
+    np.testing.assert_allclose(f_t, central(1.0, 0 * y0, no_args), atol=1e-9)
+    for j in (0, 1):
+        np.testing.assert_allclose(jac[:, j], central(0.0, jnp.eye(3)[j], no_args), atol=1e-9)
+    assert np.all(np.asarray(jac[:, 2]) == 0)
+    for p in range(2):
+        direction = central(0.0, dy[p], jax.tree.map(lambda d, p=p: d[p], dargs))
+        np.testing.assert_allclose(directional[p], direction, atol=1e-9)
+    plain = rodas.linearise(lambda t, y: field(t, y, args), t0, y0, active=(0, 1))
+    for a, b in zip(plain, (f0, jac, f_t), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-15, atol=1e-15)
 
 
 def assert_derivative_matches_finite_differences(solver, mode):
