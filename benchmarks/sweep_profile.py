@@ -70,13 +70,35 @@ def part(op_name: str) -> str:
 
 
 def instructions(hlo_dir: str) -> tuple[dict, dict]:
-    """op_name and result shape of every instruction of the dumped program."""
-    names, shapes = {}, {}
+    """Where in the program every instruction of the dumped program comes from, and its
+    result shape. A fusion is named after its root, which can be a reshape of the mass
+    solve's input while the fusion computes a whole Jacobian's right-hand side (session
+    23: one such kernel held 11 % of the time), so a fusion's part is the most common part
+    among the instructions it fuses (returned as a representative op_name)."""
+    names, shapes, fused_calls = {}, {}, {}
+    computations: dict[str, list[str]] = collections.defaultdict(list)
     files = sorted(glob.glob(f"{hlo_dir}/*jit_run*cpu_after_optimizations.txt"))
+    computation = None
     for line in open(files[-1]):
+        head = re.match(r"(?:ENTRY )?%([\w.\-]+) ", line)
+        if head and line.rstrip().endswith("{"):
+            computation = head.group(1)
+            continue
         m = re.match(r"\s*(?:ROOT )?%([\w.\-]+) = (\S+) .*?op_name=\"([^\"]*)\"", line)
-        if m and m.group(1) not in names:
+        if not m:
+            continue
+        computations[computation].append(m.group(3))
+        if m.group(1) not in names:
             names[m.group(1)], shapes[m.group(1)] = m.group(3), m.group(2)
+            called = re.search(r" fusion\(.*calls=%([\w.\-]+)", line)
+            if called:
+                fused_calls[m.group(1)] = called.group(1)
+    for name, called in fused_calls.items():
+        inside = computations.get(called)
+        if inside:
+            counts = collections.Counter(part(op) for op in inside)
+            top = counts.most_common(1)[0][0]
+            names[name] = next(op for op in inside if part(op) == top)
     return names, shapes
 
 
