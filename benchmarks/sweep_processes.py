@@ -27,6 +27,8 @@ import sys
 import tempfile
 import time
 
+import numpy as np
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -36,8 +38,6 @@ def worker(processes: int, rank: int, port: int, n: int, chunk: int, out: str) -
 
     if processes > 1:
         jax.distributed.initialize(f"localhost:{port}", num_processes=processes, process_id=rank)
-    import numpy as np
-
     import jaxengine as je
 
     sys.path.insert(0, HERE)
@@ -79,8 +79,6 @@ def run(processes: int, n: int, chunk: int, work: str) -> dict:
     codes = [p.wait() for p in procs]
     if any(codes):
         raise SystemExit(f"{processes}-process sweep failed: exit codes {codes}")
-    import numpy as np
-
     with open(out + ".json") as f:
         report = json.load(f)
     report["losses"] = np.load(out + ".npy")
@@ -98,8 +96,6 @@ def main() -> None:
     parser.add_argument("--chunk", type=int, default=8)
     parser.add_argument("--json", default=os.path.join(HERE, "results", "sweep_processes.json"))
     args = parser.parse_args()
-    import numpy as np
-
     sys.path.insert(0, HERE)
     from scipy_baseline import machine
 

@@ -115,17 +115,17 @@ def linearise_along(field, t0, y0, args, active=None, along=None):
     columns = tuple(range(n)) if active is None else active
     index = jnp.asarray(columns)
     k = len(columns) + 1  # the active columns and d/dt
-    p = 0 if along is None else along[0].shape[0]
+    extra_y, extra_args = along or (
+        jnp.zeros((0, n), y0.dtype),
+        tuple(jnp.zeros((0,) + jnp.shape(a), y0.dtype) for a in args),
+    )
     basis_y = jnp.zeros((k, n), y0.dtype).at[jnp.arange(k - 1), index].set(1.0)
-    basis_t = jnp.zeros((k + p,), y0.dtype).at[k - 1].set(1.0)
-    if along is None:
-        dy, dargs = basis_y, tuple(jnp.zeros((k,) + jnp.shape(a), y0.dtype) for a in args)
-    else:
-        dy = jnp.concatenate([basis_y, along[0]])
-        dargs = tuple(
-            jnp.concatenate([jnp.zeros((k,) + jnp.shape(a), d.dtype), d])
-            for a, d in zip(args, along[1], strict=True)
-        )
+    basis_t = jnp.zeros((k + extra_y.shape[0],), y0.dtype).at[k - 1].set(1.0)
+    dy = jnp.concatenate([basis_y, extra_y])
+    dargs = tuple(
+        jnp.concatenate([jnp.zeros((k,) + jnp.shape(a), d.dtype), d])
+        for a, d in zip(args, extra_args, strict=True)
+    )
 
     def directional(dt, dy, dargs):
         return jax.jvp(field, (t0, y0, args), (dt, dy, dargs))
