@@ -295,5 +295,16 @@ def test_mode_count_keeps_repeated_pairs_together(components):
     # Clamped at the interfaces, the round journal spans bend alike in x and y: the
     # lowest fixed-interface mode is an exact pair, split only by rounding.
     assert w[1] - w[0] < 1e-10 * w[0] and w[2] - w[1] > 0.1 * w[1], w[:3]
-    cut_hz = np.sqrt(0.5 * (w[0] + w[1])) / (2 * np.pi)  # strictly between when they differ
-    assert el.mode_count_below(comp.stiffness, comp.mass, b, cut_hz) == 2
+    # How rounding splits the pair depends on the eigensolver: mode_count_below's own
+    # (Cholesky, then eigvalsh) puts it ~1e-12 above scipy's generalised eigh, its two
+    # values ~1e-12 apart. So scan cuts across +-5e-12 of the pair: none may keep only one.
+    pair_hz = np.sqrt(w[0]) / (2 * np.pi)
+    cuts = pair_hz * (1.0 + 2.5e-14 * np.arange(-200, 201))
+    counts = {el.mode_count_below(comp.stiffness, comp.mass, b, cut) for cut in cuts}
+    assert counts == {0, 2}, counts
+    # and on a pencil whose eigenvalues are exact (diagonal, unit mass; dof 0 the interface):
+    # modes at 1, 1 + 5e-14 (a pair split by 1e-13 in w^2), 2 and 3 Hz, cut between the pair
+    k = np.diag([10.0, 1.0, 1.0 + 1e-13, 4.0, 9.0]) * (2 * np.pi) ** 2
+    assert el.mode_count_below(k, np.eye(5), np.array([0]), 1.0 + 2.5e-14) == 2
+    assert el.mode_count_below(k, np.eye(5), np.array([0]), 1.5) == 2
+    assert el.mode_count_below(k, np.eye(5), np.array([0]), 2.5) == 3
