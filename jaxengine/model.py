@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from . import dynamics, gas, kinematics, tribology
 from .dynamics import Mechanism
 from .elastic.flex import INTERFACE, CrankModes, RodModes, crank_modes, rod_modes
-from .narrow import narrow_jvp
+from .narrow import narrow_jvp, tangent_fence
 from .params import Engine
 
 DRIVES = ("dynamometer", "prescribed_speed")
@@ -205,6 +205,8 @@ def _ring(engine: Engine, points: Points, h_ring, p_gas, piston_velocity, channe
     # A failing implicit stage can hand the vector field non-finite states; the root finds
     # inside the ring law must see finite numbers so the solver can reject the step.
     u, h_ring, p_gas = (_finite_or(x, 1.0) for x in (u, h_ring, p_gas))
+    # the laws' tangents stored once, not recomputed in each use (`narrow.tangent_fence`)
+    thermal = tangent_fence(thermal)
     h_rate, _, _ = tribology.ring_radial_balance(
         thermal.viscosity,
         u,
@@ -215,8 +217,11 @@ def _ring(engine: Engine, points: Points, h_ring, p_gas, piston_velocity, channe
         bore,
         engine.combustion.crankcase_pressure,
     )
-    res = tribology.ring_conjunction(
-        thermal.viscosity, u, h_ring, h_rate, ring, engine.surfaces, circumference
+    h_rate = tangent_fence(h_rate)
+    res = tangent_fence(
+        tribology.ring_conjunction(
+            thermal.viscosity, u, h_ring, h_rate, ring, engine.surfaces, circumference
+        )
     )
 
     force = points.force("ring_belt", res.friction)
@@ -329,7 +334,7 @@ def _bearings(engine: Engine, model, points: Points, qd, omega, channels, powers
         )
 
     e = points.value["journals"]
-    res = jax.vmap(one)(e, points.velocity["journals"])
+    res = tangent_fence(jax.vmap(one)(e, points.velocity["journals"]))
     normal = points.force("journals", jnp.stack([res.force_x, res.force_y], axis=1))
     total = normal
     for i in range(3):

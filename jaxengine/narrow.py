@@ -20,6 +20,11 @@ periodic orbit's tangent pass (`periodic._orbit_fwd`, n_z + n_p tangents in ever
 
 `narrowed()` is read when a function is traced, not when it runs: it only selects how a
 derivative is computed, never what it is, so a program traced either way is correct.
+
+`tangent_fence` is the other half of carrying many tangents cheaply: the identity, whose
+tangents pass through a product with the identity matrix, so that XLA stores a law's
+output tangents once instead of recomputing them inside each consumer that broadcasts
+them (always on; no effect on values or derivatives).
 """
 
 from __future__ import annotations
@@ -101,3 +106,32 @@ def narrow_jvp(f, max_directions: int = 8):
         return block(*args) if _ACTIVE[0] else f(*args)
 
     return wrapped
+
+
+@jax.custom_jvp
+def tangent_fence(tree):
+    """The identity, whose JVP carries the tangents through a product with the identity
+    matrix: a kernel boundary that XLA's CPU fusion does not cross.
+
+    XLA fuses cheap elementwise producers into every consumer that reads them, also where
+    the consumer broadcasts them: in the solvers' Jacobian the ring's and bearings' output
+    tangents (per lane and column) were recomputed inside the (7 x 16) right-hand side of
+    the mass solve for each coordinate, in one loop fusion of ~1600 instructions (~10 % of
+    a vmapped sweep's time; `jax.lax.optimization_barrier` does not help: the CPU compiler
+    removes it before fusing). Through the product they are computed once and stored. The
+    values are unchanged (x 1 plus exact zeros); a NaN tangent spreads to the block's
+    other tangents, as it would spread through the solve. Float leaves only."""
+    return tree
+
+
+@tangent_fence.defjvp
+def _tangent_fence_jvp(primals, tangents):
+    (tree,), (dtree,) = primals, tangents
+    leaves, treedef = jax.tree_util.tree_flatten(dtree)
+    flat = jnp.concatenate([jnp.ravel(leaf) for leaf in leaves])
+    through = flat @ jnp.eye(flat.size, dtype=flat.dtype)
+    parts, start = [], 0
+    for leaf in leaves:
+        parts.append(through[start : start + leaf.size].reshape(leaf.shape))
+        start += leaf.size
+    return tree, jax.tree_util.tree_unflatten(treedef, parts)

@@ -96,3 +96,40 @@ def test_coupled_model_jacobian_equals_forward_mode():
     scale = np.abs(ref[1]).max(axis=1, keepdims=True) + 1e-300
     np.testing.assert_allclose(jac[:, active] / scale, ref[1][:, active] / scale, atol=1e-13)
     np.testing.assert_allclose(f_t, ref[0], rtol=1e-12, atol=1e-13 * np.abs(ref[0]).max())
+
+
+def fenced_outer(x):
+    """`outer` with its block's outputs through `narrow.tangent_fence`, then broadcast into
+    a larger array (the pattern the fence is for)."""
+    out = narrow.tangent_fence(block(x[0] + x[4], x[1], {"c": x[2] * x[3], "d": 2.0}))
+    return jnp.outer(jnp.stack([out["load"], out["moment"]]), jnp.arange(1.0, 8.0))
+
+
+def plain_outer(x):
+    out = block(x[0] + x[4], x[1], {"c": x[2] * x[3], "d": 2.0})
+    return jnp.outer(jnp.stack([out["load"], out["moment"]]), jnp.arange(1.0, 8.0))
+
+
+def test_tangent_fence_is_the_identity_in_every_mode():
+    """Value, forward (vmapped jvps), reverse and reverse-over-forward derivatives are those
+    of the unfenced function (to rounding: the product with the identity is exact), and the
+    fence survives XLA's simplification as a product in the compiled program."""
+
+    def jacobian(f):
+        return lambda x: jax.vmap(lambda d: jax.jvp(f, (x,), (d,))[1])(DIRECTIONS)
+
+    np.testing.assert_array_equal(fenced_outer(X), plain_outer(X))
+    np.testing.assert_allclose(jacobian(fenced_outer)(X), jacobian(plain_outer)(X), rtol=1e-14)
+    for f in (fenced_outer, plain_outer):
+        assert np.all(np.isfinite(jax.jacrev(f)(X)))
+    np.testing.assert_allclose(
+        jax.jacrev(fenced_outer)(X), jax.jacrev(plain_outer)(X), rtol=1e-14, atol=1e-300
+    )
+    second = [
+        jax.grad(lambda x, f=f: jnp.sum(jacobian(f)(x) ** 2))(X)
+        for f in (fenced_outer, plain_outer)
+    ]
+    np.testing.assert_allclose(second[0], second[1], rtol=1e-12)
+    compiled = jax.jit(jacobian(fenced_outer)).lower(X).compile().as_text()
+    plain = jax.jit(jacobian(plain_outer)).lower(X).compile().as_text()
+    assert compiled.count(" dot(") > plain.count(" dot(")

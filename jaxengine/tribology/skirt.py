@@ -20,8 +20,9 @@ Integrating once, with S(z) = int_z1^z dh/dt dz,
     p(z) = 12 eta [ (U/2) int 1/h^2 + int S/h^3 + C int 1/h^3 ],
 
 C fixed by p(z2) = 0. The integrals are cumulative composite-Simpson sums on a static grid
-(nodes and segment midpoints). Sub-ambient pressure is then clipped (half-Sommerfeld-type
-cavitation, as the seed), with a smooth max of width `pressure_smoothing`.
+(nodes and segment midpoints), two of them: int [(U/2)/h^2 + S/h^3] and int 1/h^3.
+Sub-ambient pressure is then clipped (half-Sommerfeld-type cavitation, as the seed), with
+a smooth max of width `pressure_smoothing`.
 """
 
 from __future__ import annotations
@@ -166,12 +167,15 @@ def skirt_pressure(
     u = -v_p
     squeeze_int = -side * (xd * (z - z1e) + 0.5 * td * (z**2 - z1e**2))  # int_z1^z dh/dt
     dz_e = jnp.asarray(dz)[..., None]
-    i2 = _cumulative_simpson(1.0 / h**2, dz_e)
-    i3 = _cumulative_simpson(1.0 / h**3, dz_e)
-    js = _cumulative_simpson(squeeze_int / h**3, dz_e)
-    const = -(0.5 * u * i2[..., -1:] + js[..., -1:]) / i3[..., -1:]
-    p = 12.0 * eta * (0.5 * u * i2 + js + const * i3)
-    dpdz = 12.0 * eta * (0.5 * u / h**2 + (squeeze_int + const) / h**3)
+    inv_h3 = 1.0 / h**3
+    known = 0.5 * u / h**2 + squeeze_int * inv_h3  # dp/dz / (12 eta) without C's term
+    # the rule is linear: both integrals from one product with its matrix (2/3 of the
+    # arithmetic of three separate integrals, and one kernel instead of three)
+    both = _cumulative_simpson(jnp.stack([known, inv_h3], axis=-2), dz_e[..., None])
+    i_known, i3 = both[..., 0, :], both[..., 1, :]
+    const = -i_known[..., -1:] / i3[..., -1:]
+    p = 12.0 * eta * (i_known + const * i3)
+    dpdz = 12.0 * eta * (known + const * inv_h3)
     return z, h_geo, h, p, dpdz
 
 
