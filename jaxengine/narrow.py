@@ -85,11 +85,7 @@ def narrow_jvp(f, max_directions: int = 8):
         flat = jnp.concatenate([jnp.ravel(x) for x in xs]).astype(jnp.float64)
 
         def of_flat(v):
-            parts, start = [], 0
-            for x, size in zip(xs, sizes, strict=True):
-                parts.append(v[start : start + size].reshape(x.shape).astype(x.dtype))
-                start += size
-            return of_live(*parts)
+            return of_live(*_split_like(v, xs))
 
         basis = jnp.eye(flat.size, dtype=flat.dtype)
         out, columns = jax.vmap(lambda e: jax.jvp(of_flat, (flat,), (e,)), out_axes=(None, 0))(
@@ -106,6 +102,17 @@ def narrow_jvp(f, max_directions: int = 8):
         return block(*args) if _ACTIVE[0] else f(*args)
 
     return wrapped
+
+
+def _split_like(flat, arrays):
+    """flat (the arrays' ravelled concatenation) cut back into arrays of their shapes and
+    dtypes."""
+    parts, start = [], 0
+    for x in arrays:
+        size = math.prod(jnp.shape(x))
+        parts.append(flat[start : start + size].reshape(jnp.shape(x)).astype(x.dtype))
+        start += size
+    return parts
 
 
 @jax.custom_jvp
@@ -130,8 +137,4 @@ def _tangent_fence_jvp(primals, tangents):
     leaves, treedef = jax.tree_util.tree_flatten(dtree)
     flat = jnp.concatenate([jnp.ravel(leaf) for leaf in leaves])
     through = flat @ jnp.eye(flat.size, dtype=flat.dtype)
-    parts, start = [], 0
-    for leaf in leaves:
-        parts.append(through[start : start + leaf.size].reshape(leaf.shape))
-        start += leaf.size
-    return tree, jax.tree_util.tree_unflatten(treedef, parts)
+    return tree, jax.tree_util.tree_unflatten(treedef, _split_like(through, leaves))

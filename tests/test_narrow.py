@@ -98,16 +98,18 @@ def test_coupled_model_jacobian_equals_forward_mode():
     np.testing.assert_allclose(f_t, ref[0], rtol=1e-12, atol=1e-13 * np.abs(ref[0]).max())
 
 
+def broadcast_outer(x, fence=lambda out: out):
+    """The block's outputs (through `fence`) broadcast into a larger array: the pattern
+    `narrow.tangent_fence` is for."""
+    out = fence(block(x[0] + x[4], x[1], {"c": x[2] * x[3], "d": 2.0}))
+    return jnp.outer(jnp.stack([out["load"], out["moment"]]), jnp.arange(1.0, 8.0))
+
+
 def fenced_outer(x):
-    """`outer` with its block's outputs through `narrow.tangent_fence`, then broadcast into
-    a larger array (the pattern the fence is for)."""
-    out = narrow.tangent_fence(block(x[0] + x[4], x[1], {"c": x[2] * x[3], "d": 2.0}))
-    return jnp.outer(jnp.stack([out["load"], out["moment"]]), jnp.arange(1.0, 8.0))
+    return broadcast_outer(x, narrow.tangent_fence)
 
 
-def plain_outer(x):
-    out = block(x[0] + x[4], x[1], {"c": x[2] * x[3], "d": 2.0})
-    return jnp.outer(jnp.stack([out["load"], out["moment"]]), jnp.arange(1.0, 8.0))
+plain_outer = broadcast_outer
 
 
 def test_tangent_fence_is_the_identity_in_every_mode():
