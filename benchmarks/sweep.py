@@ -19,14 +19,17 @@ only when it is done, so the blocks run in turn (one process per core under
 The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the
 first N of the same 256 designs make the size-N sweep. One design is `je.simulate` of the
-coupled model (default numerics) returning the total friction loss and `ok`: by default
-one cycle from rest (`cycles=1`), with --periodic the periodic steady state.
+coupled model (default numerics) returning the total friction loss, `ok` and its steps:
+by default one cycle from rest (`cycles=1`), with --periodic the periodic steady state.
 
 The loop is one jitted single-design function called design by design (compiled once,
 on the first design, which is not timed); its time for N designs is the time of the
 first N calls of one pass over all designs. Each vmapped size is its own compiled program
 (first call = compile + run, then a timed second call). Both paths must agree: the
-largest relative difference of the losses is printed and recorded.
+largest relative difference of the losses is printed and recorded. So are the loop's
+solver steps per design (accepted + rejected) and, per size, their max / mean: a vmapped
+while loop steps every lane until the last is done, so a fraction 1 - mean / max of the
+batch's lane-steps goes to lanes already finished.
 
 Prints a table and writes it with the machine to benchmarks/results/sweep.json (default).
 """
@@ -64,13 +67,15 @@ def designs(engine: je.Engine, n: int, seed: int = 0) -> np.ndarray:
 
 
 def single(engine: je.Engine, periodic: bool):
-    """x (NAMES, SI) -> (total friction [J], ok) of one simulation."""
+    """x (NAMES, SI) -> (total friction [J], ok, solver steps of the kept cycle: accepted
+    + rejected) of one simulation."""
     options = {} if periodic else {"cycles": 1}
 
     def run(x):
         design = je.with_params(engine, **dict(zip(NAMES, x, strict=True)))
         result = je.simulate(design, throw=False, **options)
-        return result.losses["total"], result.ok
+        steps = result.stats["accepted_steps"] + result.stats["rejected_steps"]
+        return result.losses["total"], result.ok, steps
 
     return run
 
@@ -85,7 +90,7 @@ def _dealt(vmapped, xs, devices):
     """vmapped on one block of xs per device, dispatched together; joined on the host."""
     blocks = np.array_split(np.asarray(xs), len(devices))
     running = [vmapped(jax.device_put(b, d)) for b, d in zip(blocks, devices, strict=True)]
-    losses, oks = zip(*jax.block_until_ready(running), strict=True)
+    losses, oks, _ = zip(*jax.block_until_ready(running), strict=True)
     return np.concatenate([np.asarray(v) for v in losses]), np.concatenate(
         [np.asarray(v) for v in oks]
     )
@@ -106,26 +111,27 @@ def main() -> None:
 
     looped = jax.jit(run)
     _, loop_compile = _timed(looped, xs[0])
-    loop_losses, loop_ok, loop_elapsed = [], [], []
+    loop_losses, loop_ok, loop_steps, loop_elapsed = [], [], [], []
     t0 = time.perf_counter()
     for x in xs:
-        loss, ok = jax.block_until_ready(looped(x))
+        loss, ok, steps = jax.block_until_ready(looped(x))
         loop_losses.append(float(loss))
         loop_ok.append(bool(ok))
+        loop_steps.append(int(steps))
         loop_elapsed.append(time.perf_counter() - t0)
-    loop_losses = np.array(loop_losses)
+    loop_losses, loop_steps = np.array(loop_losses), np.array(loop_steps)
 
     devices = jax.devices()
     print(
         f"{'N':>5} {'loop s':>9} {'loop /s':>8} {'vmap s':>9} {'vmap /s':>8} {'ratio':>6}"
-        f" {'compile s':>9} {'max rel diff':>12} {'failed':>6}"
+        f" {'compile s':>9} {'max rel diff':>12} {'failed':>6} {'steps max/mean':>14}"
         + (f" {'dealt s':>9} {'ratio':>6} {'dealt diff':>10}" if len(devices) > 1 else "")
     )
     rows = []
     vmapped = jax.jit(jax.vmap(run))
     for n in sizes:
         out, first = _timed(vmapped, xs[:n])
-        (losses, oks), wall = _timed(vmapped, xs[:n])
+        (losses, oks, _), wall = _timed(vmapped, xs[:n])
         losses = np.asarray(losses)
         loop_s = loop_elapsed[n - 1]
         diff = np.max(np.abs(losses - loop_losses[:n]) / np.abs(loop_losses[:n]))
@@ -140,6 +146,8 @@ def main() -> None:
             "max_relative_difference": float(diff),
             "failed_vmap": int(np.sum(~np.asarray(oks))),
             "failed_loop": int(np.sum(~np.array(loop_ok[:n]))),
+            "steps_mean": float(np.mean(loop_steps[:n])),
+            "steps_max": int(np.max(loop_steps[:n])),
         }
         dealt = ""
         if len(devices) > 1 and n >= len(devices):
@@ -159,7 +167,7 @@ def main() -> None:
         print(
             f"{n:>5} {loop_s:>9.2f} {n / loop_s:>8.3f} {wall:>9.2f} {n / wall:>8.3f}"
             f" {loop_s / wall:>6.2f} {first - wall:>9.1f} {diff:>12.2e}"
-            f" {row['failed_vmap']:>6}" + dealt,
+            f" {row['failed_vmap']:>6} {row['steps_max'] / row['steps_mean']:>14.3f}" + dealt,
             flush=True,
         )
     info["load_average_at_end"] = os.getloadavg()
@@ -168,6 +176,7 @@ def main() -> None:
         "machine": info,
         "simulation": "periodic orbit" if args.periodic else "one cycle from rest (cycles=1)",
         "designs": {"names": NAMES, "values_SI": np.asarray(xs).tolist()},
+        "loop_steps_per_design": loop_steps.tolist(),
         "loop_compile_s": loop_compile,
         "peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "rows": rows,
