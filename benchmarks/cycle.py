@@ -14,7 +14,10 @@ mean wall time of the cycles that follow, with the accepted and rejected steps o
 cycle and the energy terms; with --periodic the periodic orbit (first call and a second, warm call) and
 its shooting iterations; with --gradient `jax.grad` of the periodic total friction with
 respect to crank_offset, skirt_clearance, bearing_clearance and ring_tension (first call
-and warm call, and the ratio of the warm gradient to the warm periodic solve). Timings
+and warm call, and the ratio of the warm gradient to the warm periodic solve; with
+`--tangent-tol-ratio R ...` the gradient with the tangent pass at R times the tolerance,
+each R compiled once and then timed in two alternating rounds with a periodic solve,
+best of the rounds). Timings
 depend on the machine; the script records what it ran on. The first calls compile from
 scratch unless `--cache` turns on the persistent compilation cache the CLI uses.
 """
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -104,6 +108,37 @@ def gradient(engine, options: dict, warm_solve_s: float) -> dict:
     }
 
 
+def gradient_by_ratio(engine, options: dict, ratios: list[float], rounds: int = 2) -> dict:
+    """The periodic gradient with the tangent pass at each of `ratios` times the tolerance,
+    in this process: each compiled once, then `rounds` rounds of warm calls, the ratios
+    and a warm periodic solve alternating within a round (best of the rounds)."""
+    values = {p: je.get_param(engine, p) for p in GRADIENT_PARAMS}
+
+    def total(x, ratio):
+        e = je.with_params(engine, **x)
+        return je.simulate(e, **{**options, "tangent_tol_ratio": ratio}).losses["total"]
+
+    grads = {r: jax.jit(jax.grad(functools.partial(total, ratio=r))) for r in ratios}
+    solve = jax.jit(lambda: je.simulate(engine, **options).losses["total"])
+    _timed(solve)
+    out = {
+        r: {"first_call_s": round(_timed(g, values)[1], 1), "warm_s": []} for r, g in grads.items()
+    }
+    solve_s = []
+    for _ in range(rounds):
+        solve_s.append(_timed(solve)[1])
+        for r, g in grads.items():
+            slopes, warm = _timed(g, values)
+            out[r]["warm_s"].append(round(warm, 2))
+            out[r]["gradient_J_per_SI"] = {k: float(v) for k, v in slopes.items()}
+    for row in out.values():
+        row["over_periodic_solve (best of rounds)"] = round(min(row["warm_s"]) / min(solve_s), 2)
+    return {
+        "periodic_warm_s (rounds)": [round(t, 2) for t in solve_s],
+        "gradient_by_tangent_tol_ratio": {str(r): row for r, row in out.items()},
+    }
+
+
 def run(
     model: str,
     cycles: int,
@@ -113,6 +148,7 @@ def run(
     crank_modes: int | None = None,
     solver: str = "rodas4",
     tangent_pass: str | None = None,
+    tangent_tol_ratio: list[float] | None = None,
 ) -> dict:
     engine = engine_for(model, crank_modes)
     options = dict(MODELS[model], rtol=rtol, atol=rtol, solver=solver, throw=False)
@@ -141,7 +177,9 @@ def run(
     }
     if with_periodic or with_gradient:
         row.update(periodic(engine, options))
-    if with_gradient:
+    if with_gradient and tangent_tol_ratio:
+        row.update(gradient_by_ratio(engine, options, tangent_tol_ratio))
+    elif with_gradient:
         row.update(gradient(engine, options, row["periodic_warm_s"]))
     return row
 
@@ -156,6 +194,15 @@ def main() -> None:
     parser.add_argument("--solver", choices=SOLVERS, default="rodas4")
     parser.add_argument(
         "--tangent-pass", choices=TANGENT_PASSES, default=None, help="default: the solver's"
+    )
+    parser.add_argument(
+        "--tangent-tol-ratio",
+        type=float,
+        nargs="*",
+        default=None,
+        help="with --gradient: the periodic gradient with its tangent pass at each of these "
+        "multiples of rtol and atol, timed alternately in this process (default: the pass's "
+        "own ratio, timed once)",
     )
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     parser.add_argument(
@@ -196,6 +243,7 @@ def main() -> None:
                     n,
                     args.solver,
                     args.tangent_pass,
+                    args.tangent_tol_ratio,
                 )
             )
             print(json.dumps(rows[-1]), flush=True)

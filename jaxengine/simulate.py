@@ -454,6 +454,7 @@ def simulate(
     checkpoints: int | None = None,
     adjoint: str = "checkpoint",
     tangent_pass: str | None = None,
+    tangent_tol_ratio: float | None = None,
     progress=None,
     throw: bool = True,
 ) -> Result:
@@ -505,6 +506,11 @@ def simulate(
             them beside the state with their error controlled, `jaxengine.sensitivity`)
             or "forward_mode" (`jax.jvp` through the solver, at 1e-2 of the tolerance).
             docs/performance.md compares them.
+        tangent_tol_ratio: periodic runs: the tangent pass runs at rtol and atol times
+            this (floored at 1e-12); None: the pass's default (`periodic.TANGENT_TOL_RATIO`:
+            1 for "sensitivity", 1e-2 for "forward_mode"). 3 makes the elastic crank's
+            4-parameter periodic gradient 26 % cheaper (both bodies elastic 32 %) with
+            its slopes as accurate (docs/performance.md, session 26).
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
@@ -543,6 +549,14 @@ def simulate(
         )
     if tangent_pass is not None and tangent_pass not in TANGENT_PASSES:
         raise ValueError(f"tangent_pass={tangent_pass!r}: allowed None or {TANGENT_PASSES}")
+    if tangent_tol_ratio is not None and not (
+        isinstance(tangent_tol_ratio, int | float)
+        and not isinstance(tangent_tol_ratio, bool)
+        and 0.0 < tangent_tol_ratio < math.inf
+    ):
+        raise ValueError(
+            f"tangent_tol_ratio={tangent_tol_ratio!r}: allowed None or a finite number > 0"
+        )
     if jacobian_age != 1 and solver != "ros34pw2":
         raise ValueError(
             f"jacobian_age={jacobian_age}: only solver='ros34pw2' keeps a Jacobian; "
@@ -561,6 +575,7 @@ def simulate(
         checkpoints=checkpoints,
         adjoint=adjoint,
         tangent_pass=tangent_pass,
+        tangent_tol_ratio=None if tangent_tol_ratio is None else float(tangent_tol_ratio),
     )
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")

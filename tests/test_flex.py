@@ -122,7 +122,9 @@ def test_periodic_gradient_matches_central_differences(engine):
     against central differences of periodic solves at rtol 1e-7 and newton_tol 1e-8, 1 %
     steps (bearing clearance; crank offset by 0.1 mm): measured 1.7e-4 and 3.2e-5 apart
     (at rtol 1e-8 / newton_tol 1e-9 the differences move by 2e-7 and 2e-6). The rigid
-    crank's bearing-clearance slope is 13 % smaller, so the modes' part is tested too."""
+    crank's bearing-clearance slope is 13 % smaller, so the modes' part is tested too.
+    The tangent pass at 3x the tolerance (`tangent_tol_ratio=3`, the cheaper gradient
+    README offers for the elastic crank) is held to the same 1e-3."""
     names = ("bearing_clearance", "crank_offset")
     x0 = {n: float(je.get_param(engine, n)) for n in names}
     steps = {"bearing_clearance": 1e-2 * x0["bearing_clearance"], "crank_offset": 1e-4}
@@ -130,10 +132,15 @@ def test_periodic_gradient_matches_central_differences(engine):
     def total(x, **numerics):
         return je.simulate(je.with_params(engine, **x), **numerics).losses["total"]
 
-    ad = jax.grad(total)({n: jnp.asarray(v) for n, v in x0.items()})
+    at = {n: jnp.asarray(v) for n, v in x0.items()}
+    slopes = {
+        "default": jax.grad(total)(at),
+        "tangent_tol_ratio=3": jax.grad(lambda x: total(x, tangent_tol_ratio=3.0))(at),
+    }
     tight = dict(rtol=1e-7, atol=1e-7, newton_tol=1e-8)
     for n in names:
         up = float(total({**x0, n: x0[n] + steps[n]}, **tight))
         down = float(total({**x0, n: x0[n] - steps[n]}, **tight))
         fd = (up - down) / (2 * steps[n])
-        assert abs(float(ad[n]) - fd) <= 1e-3 * abs(fd), (n, float(ad[n]), fd)
+        for pass_, ad in slopes.items():
+            assert abs(float(ad[n]) - fd) <= 1e-3 * abs(fd), (pass_, n, float(ad[n]), fd)

@@ -264,6 +264,27 @@ def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
     np.testing.assert_allclose(carried, through, rtol=1e-4)
 
 
+@pytest.mark.parametrize("ratio", [0.0, -1.0, float("inf"), "3", True])
+def test_bad_tangent_tol_ratio_is_rejected(engine, foundation, ratio):
+    with pytest.raises(ValueError, match="tangent_tol_ratio=.*: allowed None or a finite"):
+        je.simulate(engine, tangent_tol_ratio=ratio, **foundation)
+
+
+def test_tangent_tol_ratio_sets_the_tangent_pass_tolerance(engine, foundation):
+    """`tangent_tol_ratio` reaches the periodic gradient's tangent pass: 10x its default
+    tolerance moves the slopes (a different step sequence) but not past 1e-3 of them."""
+
+    def mean_speed(x, ratio):
+        e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
+        result = je.simulate(e, tangent_tol_ratio=ratio, **foundation)
+        return jnp.mean(result.channels["speed"])
+
+    default = jax.grad(mean_speed)(_GRADIENT_POINT, None)
+    looser = jax.grad(mean_speed)(_GRADIENT_POINT, 10.0)
+    assert not np.array_equal(default, looser)
+    np.testing.assert_allclose(looser, default, rtol=1e-3)
+
+
 def _loops_outside_solves(jaxpr) -> int:
     """While loops of a jaxpr that are not inside a `diffeqsolve` (sub-jaxprs included)."""
     count = 0
