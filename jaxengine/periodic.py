@@ -40,7 +40,8 @@ With the step control on the state alone the offset study's slope d(friction)/d(
 offset) at 1200 rpm came out -3316 J/m at 40.001 N m and 2.9e57 J/m at 40 N m (ROS34PW2's
 tangents from Rodas4's orbit at 1 and 0.1x the tolerance), -21.49 J/m at their
 neighbours; with the control on the tangents too, -21.489 J/m at all of them. The
-"sensitivity" pass runs at the primal tolerance (`TANGENT_TOL_RATIO`), the tangents held
+"sensitivity" pass runs at the primal tolerance (`TANGENT_TOL_RATIO`; 3x with an elastic
+body, `ELASTIC_SENSITIVITY_TOL_RATIO`), the tangents held
 to it divided by `TANGENT_WEIGHT` (100x looser: they feed a gradient, and the bad steps
 miss by orders of magnitude); "forward_mode" has no control on its tangents and runs
 100x tighter than the primal cycle, with more steps allowed, which makes a bad step rarer
@@ -170,17 +171,33 @@ TANGENT_STEP_FACTOR = 4  # steps of Rodas4 grow as tol^(-1/4): 100x tighter, ~3.
 # The tangent pass's tolerance over the primal one (module docstring): "forward_mode"
 # watches the state alone and needs the margin; "sensitivity" controls its tangents' error.
 TANGENT_TOL_RATIO = {"forward_mode": 1e-2, "sensitivity": 1.0}
+# ... and "sensitivity"'s with an elastic body, whose modal states' tangents make the pass
+# 3.1-3.7x the periodic solve at 1 and 2.3-2.5x at 3, the slopes as accurate
+# (docs/performance.md, "The tangent pass's tolerance"; 1200 rpm scan clean at 3).
+ELASTIC_SENSITIVITY_TOL_RATIO = 3.0
 # The sensitivity pass's `solve_with_sensitivities(tangent_weight=)`: the tangents held to
 # 100x the state's tolerance (docs/performance.md, "Error control on the tangents").
 TANGENT_WEIGHT = 1e-2
 
 
-def tangent_numerics(numerics: Numerics) -> Numerics:
+def default_tangent_tol_ratio(numerics: Numerics, mechanism) -> float:
+    """The tangent pass's tolerance over the primal one when `Numerics.tangent_tol_ratio`
+    is None: `TANGENT_TOL_RATIO` of the pass (`simulate.tangent_pass_of`), and
+    `ELASTIC_SENSITIVITY_TOL_RATIO` for the "sensitivity" pass of a mechanism with an
+    elastic crank or rod."""
+    tangent_pass = tangent_pass_of(numerics)
+    elastic = mechanism.crank_modes > 0 or mechanism.elastic_rod
+    if elastic and tangent_pass == "sensitivity":
+        return ELASTIC_SENSITIVITY_TOL_RATIO
+    return TANGENT_TOL_RATIO[tangent_pass]
+
+
+def tangent_numerics(numerics: Numerics, mechanism) -> Numerics:
     """The solver settings of the tangent pass: tolerances times `tangent_tol_ratio`
-    (None: `TANGENT_TOL_RATIO` of the pass, `simulate.tangent_pass_of`)."""
+    (None: `default_tangent_tol_ratio`)."""
     ratio = numerics.tangent_tol_ratio
     if ratio is None:
-        ratio = TANGENT_TOL_RATIO[tangent_pass_of(numerics)]
+        ratio = default_tangent_tol_ratio(numerics, mechanism)
     return dataclasses.replace(
         numerics,
         rtol=max(numerics.rtol * ratio, 1e-12),
@@ -230,7 +247,7 @@ def _orbit_fwd(engine, orbit, mechanism, drive, numerics):
     leaves, treedef = jax.tree.flatten(engine)
     active = tuple(i for i, r in enumerate(records) if r.perturbed)
 
-    tight = tangent_numerics(numerics)
+    tight = tangent_numerics(numerics, mechanism)
     p = jnp.concatenate([jnp.ravel(leaves[i]) for i in active] + [jnp.zeros(0)])
     n_z = orbit.z.shape[0]
     basis = jnp.eye(n_z + p.shape[0], dtype=orbit.z.dtype)

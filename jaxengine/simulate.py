@@ -47,8 +47,9 @@ class Numerics(eqx.Module):
         jacobian_age: ros34pw2 only: accepted steps a Jacobian serves (1: every step).
         tangent_tol_ratio: the periodic gradient's tangent pass through the kept cycle
             runs at rtol and atol times this (floored at 1e-12), with max_steps times
-            `TANGENT_STEP_FACTOR`; None: the pass's `periodic.TANGENT_TOL_RATIO`, 1 for
-            "sensitivity", 1e-2 for "forward_mode" (`periodic`: why).
+            `TANGENT_STEP_FACTOR`; None: `periodic.default_tangent_tol_ratio`, 1 for
+            "sensitivity" (3 with an elastic body), 1e-2 for "forward_mode" (`periodic`:
+            why).
         checkpoints: solver states a reverse-mode derivative of a transient cycle keeps
             (`reverse_adjoint`; None: diffrax's default).
         adjoint: how reverse mode differentiates a transient cycle: "checkpoint"
@@ -507,10 +508,11 @@ def simulate(
             or "forward_mode" (`jax.jvp` through the solver, at 1e-2 of the tolerance).
             docs/performance.md compares them.
         tangent_tol_ratio: periodic runs: the tangent pass runs at rtol and atol times
-            this (floored at 1e-12); None: the pass's default (`periodic.TANGENT_TOL_RATIO`:
-            1 for "sensitivity", 1e-2 for "forward_mode"). 3 makes the elastic crank's
-            4-parameter periodic gradient 26 % cheaper (both bodies elastic 32 %) with
-            its slopes as accurate (docs/performance.md, session 26).
+            this (floored at 1e-12); None: the pass's default
+            (`periodic.default_tangent_tol_ratio`: 1 for "sensitivity", 3 for it with an
+            elastic crank or rod, 1e-2 for "forward_mode"). 3 makes the elastic crank's
+            4-parameter periodic gradient 26 % cheaper than 1 (both bodies elastic 32 %)
+            with its slopes as accurate (docs/performance.md, session 26).
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.

@@ -6,6 +6,7 @@ dynamometer's closed-form mean speed, central finite differences of the gradient
 vmap against separate calls. The session fixtures in conftest.py share one compile.
 """
 
+import dataclasses
 import json
 import math
 import re
@@ -283,6 +284,31 @@ def test_tangent_tol_ratio_sets_the_tangent_pass_tolerance(engine, foundation):
     looser = jax.grad(mean_speed)(_GRADIENT_POINT, 10.0)
     assert not np.array_equal(default, looser)
     np.testing.assert_allclose(looser, default, rtol=1e-3)
+
+
+@pytest.mark.parametrize(
+    "mechanism, tangent_pass, ratio",
+    [
+        (dict(), None, 1.0),
+        (dict(crank_modes=6), None, 3.0),
+        (dict(elastic_rod=True, rod_modes=2), "sensitivity", 3.0),
+        (dict(crank_modes=6), "forward_mode", 1e-2),
+    ],
+)
+def test_default_tangent_tol_ratio(mechanism, tangent_pass, ratio):
+    """The tangent pass's default tolerance ratio: 1 for the "sensitivity" pass, 3 with an
+    elastic body, 1e-2 for "forward_mode"; an explicit ratio overrides it."""
+    from jaxengine.dynamics import Mechanism
+    from jaxengine.periodic import default_tangent_tol_ratio, tangent_numerics
+    from jaxengine.simulate import Numerics
+
+    mech = Mechanism(**mechanism)
+    numerics = Numerics(rtol=1e-6, atol=1e-8, tangent_pass=tangent_pass)
+    assert default_tangent_tol_ratio(numerics, mech) == ratio
+    tight = tangent_numerics(numerics, mech)
+    assert (tight.rtol, tight.atol) == pytest.approx((1e-6 * ratio, max(1e-8 * ratio, 1e-12)))
+    explicit = dataclasses.replace(numerics, tangent_tol_ratio=10.0)
+    assert tangent_numerics(explicit, mech).rtol == pytest.approx(1e-5)
 
 
 def _loops_outside_solves(jaxpr) -> int:
