@@ -171,9 +171,9 @@ TANGENT_STEP_FACTOR = 4  # steps of Rodas4 grow as tol^(-1/4): 100x tighter, ~3.
 # The tangent pass's tolerance over the primal one (module docstring): "forward_mode"
 # watches the state alone and needs the margin; "sensitivity" controls its tangents' error.
 TANGENT_TOL_RATIO = {"forward_mode": 1e-2, "sensitivity": 1.0}
-# ... and "sensitivity"'s with an elastic body, whose modal states' tangents make the pass
-# 3.1-3.7x the periodic solve at 1 and 2.3-2.5x at 3, the slopes as accurate
-# (docs/performance.md, "The tangent pass's tolerance"; 1200 rpm scan clean at 3).
+# The "sensitivity" pass's ratio with an elastic crank or rod: its modal states' tangents
+# make the pass 3.1-3.7x the periodic solve at 1 and 2.3-2.5x at 3, the slopes as
+# accurate (docs/performance.md, "The tangent pass's tolerance"; 1200 rpm scan clean at 3).
 ELASTIC_SENSITIVITY_TOL_RATIO = 3.0
 # The sensitivity pass's `solve_with_sensitivities(tangent_weight=)`: the tangents held to
 # 100x the state's tolerance (docs/performance.md, "Error control on the tangents").
