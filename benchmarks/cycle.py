@@ -91,12 +91,19 @@ def periodic(engine, options: dict) -> dict:
     }
 
 
-def gradient(engine, options: dict, warm_solve_s: float) -> dict:
+def _periodic_total(engine, options: dict):
+    """(the engine's values of GRADIENT_PARAMS, total(x, **more options): the periodic
+    total friction [J] of the engine with x set)."""
     values = {p: je.get_param(engine, p) for p in GRADIENT_PARAMS}
 
-    def total(x):
-        return je.simulate(je.with_params(engine, **x), **options).losses["total"]
+    def total(x, **more):
+        return je.simulate(je.with_params(engine, **x), **options, **more).losses["total"]
 
+    return values, total
+
+
+def gradient(engine, options: dict, warm_solve_s: float) -> dict:
+    values, total = _periodic_total(engine, options)
     grad = jax.grad(total)
     _, first = _timed(grad, values)
     g, warm = _timed(grad, values)
@@ -112,13 +119,8 @@ def gradient_by_ratio(engine, options: dict, ratios: list[float], rounds: int = 
     """The periodic gradient with the tangent pass at each of `ratios` times the tolerance,
     in this process: each compiled once, then `rounds` rounds of warm calls, the ratios
     and a warm periodic solve alternating within a round (best of the rounds)."""
-    values = {p: je.get_param(engine, p) for p in GRADIENT_PARAMS}
-
-    def total(x, ratio):
-        e = je.with_params(engine, **x)
-        return je.simulate(e, **{**options, "tangent_tol_ratio": ratio}).losses["total"]
-
-    grads = {r: jax.jit(jax.grad(functools.partial(total, ratio=r))) for r in ratios}
+    values, total = _periodic_total(engine, options)
+    grads = {r: jax.jit(jax.grad(functools.partial(total, tangent_tol_ratio=r))) for r in ratios}
     solve = jax.jit(lambda: je.simulate(engine, **options).losses["total"])
     _timed(solve)
     out = {

@@ -19,6 +19,9 @@ import pytest
 
 import jaxengine as je
 from jaxengine import kinematics
+from jaxengine.dynamics import Mechanism
+from jaxengine.periodic import default_tangent_tol_ratio, tangent_numerics
+from jaxengine.simulate import Numerics
 
 CYCLE = 4.0 * math.pi
 
@@ -298,10 +301,6 @@ def test_tangent_tol_ratio_sets_the_tangent_pass_tolerance(engine, foundation):
 def test_default_tangent_tol_ratio(mechanism, tangent_pass, ratio):
     """The tangent pass's default tolerance ratio: 1 for the "sensitivity" pass, 3 with an
     elastic body, 1e-2 for "forward_mode"; an explicit ratio overrides it."""
-    from jaxengine.dynamics import Mechanism
-    from jaxengine.periodic import default_tangent_tol_ratio, tangent_numerics
-    from jaxengine.simulate import Numerics
-
     mech = Mechanism(**mechanism)
     numerics = Numerics(rtol=1e-6, atol=1e-8, tangent_pass=tangent_pass)
     assert default_tangent_tol_ratio(numerics, mech) == ratio
