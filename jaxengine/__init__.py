@@ -29,7 +29,7 @@ from .params import (  # noqa: E402
     with_params,
 )
 from .results import Result, SimulationError, engine_order_spectrum  # noqa: E402
-from .simulate import simulate  # noqa: E402
+from .simulate import orbit_start_size, simulate  # noqa: E402
 
 __all__ = [
     "DESIGN_PARAMS",
@@ -43,6 +43,7 @@ __all__ = [
     "engine_order_spectrum",
     "get_param",
     "load",
+    "orbit_start_size",
     "presets",
     "simulate",
     "tribology",

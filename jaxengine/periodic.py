@@ -119,11 +119,16 @@ def _rms(x):
     return jnp.sqrt(jnp.mean(x**2))
 
 
-def find_orbit(engine, mechanism, drive, numerics) -> Orbit:
+def find_orbit(engine, mechanism, drive, numerics, start=None) -> Orbit:
     """The periodic orbit and its kept cycle by Broyden iterations on F(z) = 0 from the
-    transient start (see the module docstring), not differentiated (on
-    stop_gradient(engine)); `implicit_orbit` gives it its derivative."""
-    engine = jax.lax.stop_gradient(engine)
+    transient start (see the module docstring), or from the periodic part `start` (the
+    orbit z of a nearby design: no warm-up, the first cycle evaluates F(start); from rest
+    when any entry of it is not finite, so one program serves both); not differentiated
+    (on stop_gradient(engine)); `implicit_orbit` gives it its derivative.
+
+    B restarts from -I with a start: the previous search's B, tried as well, took more
+    cycles (docs/performance.md, "Orbit searches from a nearby design")."""
+    engine, start = jax.lax.stop_gradient((engine, start))
     model, layout = setup(engine, mechanism, drive)
     adjoint = diffrax.RecursiveCheckpointAdjoint()
 
@@ -135,6 +140,11 @@ def find_orbit(engine, mechanism, drive, numerics) -> Orbit:
 
     z0 = layout.periodic_part(initial_state(engine, layout))
     b0 = -jnp.eye(z0.shape[0], dtype=z0.dtype)
+    warmup_cycles = numerics.warmup_cycles
+    if start is not None:  # a non-finite start (a failed run's) searches from rest
+        use = jnp.all(jnp.isfinite(start))
+        z0 = jnp.where(use, start, z0)
+        warmup_cycles = jnp.where(use, 0, warmup_cycles)
 
     def cond(carry):
         k, _, f, *_ = carry
@@ -153,7 +163,7 @@ def find_orbit(engine, mechanism, drive, numerics) -> Orbit:
         z_new = z + step
         ys, f_new, result, (n_acc, n_rej) = run(z_new)
         update = jnp.outer(f_new - f - b @ step, step) / jnp.maximum(jnp.dot(step, step), 1e-300)
-        learn = (k > numerics.warmup_cycles) & jnp.all(jnp.isfinite(update))
+        learn = (k > warmup_cycles) & jnp.all(jnp.isfinite(update))
         b = jnp.where(learn, b + update, b)
         return k + 1, z_new, f_new, b, ys, result, n_acc, n_rej
 

@@ -36,12 +36,16 @@ class Result(eqx.Module):
             periodicity residual).
         failure: a sentence saying where and why the run failed ("" when ok), available
             when values are concrete.
+        orbit_start: periodic runs: the orbit's periodic part of the scaled state at
+            the cycle start (`simulate`'s `start` for a nearby design); None for
+            transient runs.
     """
 
     channels: dict
     losses: dict
     ok: jax.Array
     stats: dict
+    orbit_start: jax.Array | None = None
     failure: str = eqx.field(static=True, default="")
 
     def raise_if_failed(self):
@@ -150,7 +154,7 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     return channels, losses, ok, stats
 
 
-def make_result(assembled, grid_states, codes, residual, numerics) -> Result:
+def make_result(assembled, grid_states, codes, residual, numerics, orbit_start=None) -> Result:
     """Result from `assemble`'s output and the solver codes of every cycle run."""
     channels, losses, ok, stats = assembled
     ok = ok & jnp.all(jnp.stack([c == diffrax.RESULTS.successful for c in codes]))
@@ -163,7 +167,14 @@ def make_result(assembled, grid_states, codes, residual, numerics) -> Result:
         residual,
         numerics.newton_tol,
     )
-    return Result(channels=channels, losses=losses, ok=ok, stats=stats, failure=failure)
+    return Result(
+        channels=channels,
+        losses=losses,
+        ok=ok,
+        stats=stats,
+        failure=failure,
+        orbit_start=orbit_start,
+    )
 
 
 def energy_balance_residual(losses: dict) -> jax.Array:

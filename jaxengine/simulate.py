@@ -104,7 +104,7 @@ class Layout(eqx.Module):
 
     @property
     def n_periodic(self) -> int:
-        return self.n_q + self.mechanism.size + self.n_extra
+        return periodic_size(self.mechanism)
 
     def split(self, y):
         """(t, q_rest, qd, extras, energies) in SI from the scaled flat state."""
@@ -133,6 +133,12 @@ class Layout(eqx.Module):
 
     def with_periodic_part(self, y, z):
         return y.at[1 : 1 + self.n_periodic].set(z)
+
+
+def periodic_size(mechanism: Mechanism) -> int:
+    """Components of the periodic part of the state: coordinates less phi, their rates
+    with omega, and the first-order states (`Layout.periodic_part`)."""
+    return 2 * mechanism.size - 1 + len(model_lib.extra_names(mechanism))
 
 
 _PERIODIC_TOL_OVER_RTOL = 100.0
@@ -401,12 +407,13 @@ def _assemble(engine, model, layout, numerics, y0, ys, n_acc, n_rej, residual):
 
 
 @eqx.filter_jit
-def _orbit_search(engine, mechanism, drive, numerics):
-    """Periodic orbit by shooting and its kept cycle (`periodic.find_orbit`); one compiled
-    program, the same whether or not the run is differentiated."""
+def _orbit_search(engine, mechanism, drive, numerics, start):
+    """Periodic orbit by shooting and its kept cycle (`periodic.find_orbit`, from rest or
+    from `start`); one compiled program, the same whether or not the run is
+    differentiated."""
     from .periodic import find_orbit
 
-    return find_orbit(engine, mechanism, drive, numerics)
+    return find_orbit(engine, mechanism, drive, numerics, start)
 
 
 @eqx.filter_jit
@@ -430,7 +437,38 @@ def _periodic_cycle(engine, mechanism, drive, numerics, orbit):
         numerics,
     )
     out[3]["periodic_iterations"] = orbit.iterations
-    return out, orbit.ys, orbit.result
+    return out, orbit.ys, orbit.result, orbit.z
+
+
+def mechanism_of(
+    engine: Engine,
+    secondary_motion: bool = True,
+    journal_motion: bool = True,
+    conjunctions: bool = True,
+    skirt_friction_moment: bool = False,
+    elastic: bool = True,
+) -> Mechanism:
+    """The degrees of freedom `simulate` models for these keyword arguments (its docstring)."""
+    return Mechanism(
+        secondary_motion=secondary_motion,
+        journal_motion=journal_motion,
+        conjunctions=conjunctions,
+        skirt_friction_moment=skirt_friction_moment,
+        crank_modes=engine.crankshaft.modes
+        if elastic and journal_motion and engine.crankshaft is not None
+        else 0,
+        elastic_rod=elastic and engine.connecting_rod is not None,
+        rod_modes=engine.connecting_rod.modes
+        if elastic and engine.connecting_rod is not None
+        else 0,
+    )
+
+
+def orbit_start_size(engine: Engine, **options) -> int:
+    """Length of `Result.orbit_start` (`simulate`'s `start`) for `simulate(engine, **options)`."""
+    names = ("secondary_motion", "journal_motion", "conjunctions", "skirt_friction_moment")
+    chosen = {k: options[k] for k in names + ("elastic",) if k in options}
+    return periodic_size(mechanism_of(engine, **chosen))
 
 
 def simulate(
@@ -456,6 +494,7 @@ def simulate(
     adjoint: str = "checkpoint",
     tangent_pass: str | None = None,
     tangent_tol_ratio: float | None = None,
+    start=None,
     progress=None,
     throw: bool = True,
 ) -> Result:
@@ -513,6 +552,15 @@ def simulate(
             elastic crank or rod, 1e-2 for "forward_mode"). 3 makes the elastic crank's
             4-parameter periodic gradient 26 % cheaper than 1 (both bodies elastic 32 %)
             with its slopes as accurate (docs/performance.md, session 26).
+        start: periodic runs: where the orbit search starts instead of from rest: the
+            `Result.orbit_start` (or that Result) of an earlier periodic run of the same
+            model, e.g. of a nearby design (continuation: an optimiser's previous
+            iterate, the previous point of a speed sweep). The search then skips the
+            warm-up cycle and, on the E6 model within a few percent of a design, takes 2
+            cycles instead of 4 (docs/performance.md, "Orbit searches from a nearby
+            design"); the orbit is the same to the shooting tolerance `newton_tol`. A
+            start with a non-finite entry (NaN, a failed run's) searches from rest, so
+            under `jit` or `vmap` one program serves cold and warm starts.
         progress: callable(cycle_index, n_cycles) for transient runs (CLI progress).
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
@@ -523,18 +571,8 @@ def simulate(
     from .config import validate
 
     validate(engine)
-    mechanism = Mechanism(
-        secondary_motion=secondary_motion,
-        journal_motion=journal_motion,
-        conjunctions=conjunctions,
-        skirt_friction_moment=skirt_friction_moment,
-        crank_modes=engine.crankshaft.modes
-        if elastic and journal_motion and engine.crankshaft is not None
-        else 0,
-        elastic_rod=elastic and engine.connecting_rod is not None,
-        rod_modes=engine.connecting_rod.modes
-        if elastic and engine.connecting_rod is not None
-        else 0,
+    mechanism = mechanism_of(
+        engine, secondary_motion, journal_motion, conjunctions, skirt_friction_moment, elastic
     )
     if solver not in SOLVERS:
         raise ValueError(f"solver={solver!r}: allowed {SOLVERS}")
@@ -581,9 +619,11 @@ def simulate(
     )
     if drive not in model_lib.DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {model_lib.DRIVES}")
+    start = _checked_start(start, mechanism, cycles)
+    orbit_start = None
     if cycles is None:
-        orbit = _orbit_search(jax.lax.stop_gradient(engine), mechanism, drive, numerics)
-        out, ys, code = _periodic_cycle(engine, mechanism, drive, numerics, orbit)
+        orbit = _orbit_search(jax.lax.stop_gradient(engine), mechanism, drive, numerics, start)
+        out, ys, code, orbit_start = _periodic_cycle(engine, mechanism, drive, numerics, orbit)
         codes, residual = [code], out[3]["periodicity_residual"]
     else:
         if cycles < 1:
@@ -601,7 +641,7 @@ def simulate(
                 break  # later cycles would start from a failed state; report this one
         residual = None
         out = _assemble(engine, model, layout, numerics, y0, ys, n_acc, n_rej, None)
-    result = make_result(out, ys[: numerics.n_save], codes, residual, numerics)
+    result = make_result(out, ys[: numerics.n_save], codes, residual, numerics, orbit_start)
     if result.failure:
         where = _last_finite_point(engine, ys[: numerics.n_save], numerics)
         if where is not None:
@@ -611,6 +651,25 @@ def simulate(
     if throw:
         result.raise_if_failed()
     return result
+
+
+def _checked_start(start, mechanism: Mechanism, cycles):
+    """`simulate`'s start as an array (n_z,) or None; a one-line ValueError otherwise."""
+    if start is None:
+        return None
+    if isinstance(start, Result):
+        if start.orbit_start is None:
+            raise ValueError("start: a Result of a transient run; allowed a periodic run's")
+        start = start.orbit_start
+    if cycles is not None:
+        raise ValueError(f"start: allowed with cycles=None (periodic runs), not cycles={cycles}")
+    n_z = periodic_size(mechanism)
+    if jnp.shape(start) != (n_z,):
+        raise ValueError(
+            f"start: shape {jnp.shape(start)}; allowed ({n_z},), a periodic run's "
+            f"Result.orbit_start of the same model"
+        )
+    return jnp.asarray(start, dtype=jnp.float64)
 
 
 _STATE_OWNERS = {

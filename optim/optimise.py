@@ -324,6 +324,11 @@ def optimise(
         skipped = json.loads(str(saved["skipped"]))
         k0 = len(history)
         current = None
+        if pipeline.starts is not None and "starts" in saved.files and saved["starts"].size:
+            # the orbit starts of the simulation the run repeats first: a quasi-Newton
+            # run re-evaluates its current point (started from `previous_starts` when it
+            # ran), an Adam run goes on to its next one (started from `starts`)
+            pipeline.starts = saved["starts" if method == "adam" else "previous_starts"]
     else:
         u = variables.to_u([float(je.get_param(engine, n)) for n in variables.names])
         opt_state = adam.init(jnp.asarray(u))
@@ -357,7 +362,7 @@ def optimise(
             )
             dg = sum(
                 np.tensordot(np.asarray(dg_dq[n]), dq[n], axes=np.ndim(point.q[n])).reshape(
-                    len(g), -1
+                    len(g), len(cols)
                 )
                 for n in dq
             )
@@ -481,6 +486,10 @@ def optimise(
                 stop=np.array(stop),
                 history=np.array(json.dumps(history)),
                 skipped=np.array(json.dumps(skipped)),
+                starts=np.array([]) if pipeline.starts is None else pipeline.starts,
+                previous_starts=np.array([])
+                if pipeline.previous_starts is None
+                else pipeline.previous_starts,
                 **{f"adam_{i}": np.asarray(x) for i, x in enumerate(leaves)},
             )
         if progress is not None:

@@ -229,17 +229,31 @@ def point_quantities(engine, values: dict, options: dict | None, points=None):
             (P, 2) array of (speed rad/s, load torque N m) evaluated with `vmap` (each
             quantity shape (P,)).
     """
+    return point_quantities_from(engine, values, options, points)[0]
+
+
+def point_quantities_from(engine, values: dict, options: dict | None, points=None, starts=None):
+    """(`point_quantities`, (the runs' `Result.orbit_start`, cycles of their orbit
+    searches)) with periodic orbit searches started from `starts` (None: from rest; else
+    one `je.simulate` start per point, with a leading axis P when `points` is given; NaN
+    entries search from rest). Both are None for transient runs."""
     design = engine_at(engine, values)
 
-    def one(e):
-        return quantities(simulate_design(e, options), e)
+    def one(e, start):
+        run = dict(options or {})
+        if start is not None:
+            run["start"] = start
+        result = simulate_design(e, run)
+        search = result.orbit_start, result.stats.get("periodic_iterations")
+        return quantities(result, e), search
 
     if points is None:
-        return one(design)
+        return one(design, starts)
     points = jnp.asarray(points, dtype=jnp.float64)
-    return jax.vmap(lambda sp, lt: one(je.with_params(design, speed=sp, load_torque=lt)))(
-        points[:, 0], points[:, 1]
-    )
+    return jax.vmap(
+        lambda sp, lt, st: one(je.with_params(design, speed=sp, load_torque=lt), st),
+        in_axes=(0, 0, None if starts is None else 0),
+    )(points[:, 0], points[:, 1], starts)
 
 
 def as_numpy(tree):

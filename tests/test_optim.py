@@ -249,6 +249,15 @@ def test_beam_dimensions_are_design_variables_only_of_an_elastic_body(engine):
 
 
 @pytest.mark.slow
+class Kill(Exception):
+    """What a kill does to an optimisation: an exception out of its callback."""
+
+
+def kill_after_second_step(k, row):
+    if k == 1:
+        raise Kill
+
+
 def test_optimise_beats_preset_feasibly_and_resumes_exactly(engine, tmp_path):
     base = quantities(simulate_design(engine, FAST), engine)
     spec = obj.Spec(
@@ -260,15 +269,8 @@ def test_optimise_beats_preset_feasibly_and_resumes_exactly(engine, tmp_path):
     full = optimise(engine, names, spec, out=tmp_path / "full", **kw)
     assert full.skipped == ["film_bearing1", "slap"], "no bearing or skirt channels here"
 
-    class Kill(Exception):
-        pass
-
-    def kill(k, row):
-        if k == 1:
-            raise Kill
-
     with pytest.raises(Kill):
-        optimise(engine, names, spec, out=tmp_path / "cut", callback=kill, **kw)
+        optimise(engine, names, spec, out=tmp_path / "cut", callback=kill_after_second_step, **kw)
     assert len(read_history(tmp_path / "cut")) == 2
     resumed = optimise(engine, names, spec, out=tmp_path / "cut", resume=True, **kw)
     a, b = read_history(tmp_path / "full"), read_history(tmp_path / "cut")
@@ -282,3 +284,43 @@ def test_optimise_beats_preset_feasibly_and_resumes_exactly(engine, tmp_path):
     assert float(q["loss_total"]) < float(base["loss_total"])
     g = obj.constraints(q, spec)
     assert all(float(v) <= 1e-3 for v in g.values()), g  # optimise's default ctol
+
+
+# The ring-only model at its periodic steady state: the cheapest model with an orbit
+# search (z: crank speed and ring film), for the Pipeline's continuation.
+PERIODIC_RING = {k: v for k, v in RING_ONLY.items() if k != "cycles"}
+
+
+def test_pipeline_continues_from_the_previous_orbit(engine):
+    """Each periodic search starts from the previous simulation's orbit: fewer cycles
+    than from rest for a design 5 % away, the same values to the shooting tolerance, and
+    the same gradient (one program serves the first, cold, call and the later ones)."""
+    warm = Pipeline(engine, PERIODIC_RING)
+    cold = Pipeline(engine, PERIODIC_RING, continuation=False)
+    assert np.all(np.isnan(warm.starts)) and np.all(np.isnan(cold.starts))
+    tension = float(je.get_param(engine, "ring_tension"))
+    p = warm.full(["ring_tension"], [1.05 * tension])
+    warm.values(warm.p0)
+    first = warm.search_cycles
+    q_warm, dq_warm, ok = warm.jacobian(p, keys=("loss_ring",))
+    q_cold, dq_cold, _ = cold.jacobian(p, keys=("loss_ring",))
+    assert ok and np.all(np.isfinite(warm.starts)) and np.all(np.isnan(cold.starts))
+    assert warm.search_cycles - first < cold.search_cycles
+    np.testing.assert_allclose(q_warm["loss_ring"], q_cold["loss_ring"], rtol=1e-5)
+    np.testing.assert_allclose(dq_warm["loss_ring"], dq_cold["loss_ring"], rtol=1e-3)
+
+
+def test_optimise_by_continuation_resumes_exactly(engine, tmp_path):
+    """A periodic model's optimisation killed after its second step and resumed writes
+    the history of the uninterrupted run, bit for bit: state.npz keeps the orbit starts
+    (no constraints: also the empty constraint Jacobian of the merit function)."""
+    kw = dict(options=PERIODIC_RING, steps=3, learning_rate=0.1)
+    full = optimise(engine, ["ring_tension"], out=tmp_path / "full", **kw)
+
+    with pytest.raises(Kill):
+        optimise(
+            engine, ["ring_tension"], out=tmp_path / "cut", callback=kill_after_second_step, **kw
+        )
+    resumed = optimise(engine, ["ring_tension"], out=tmp_path / "cut", resume=True, **kw)
+    assert read_history(tmp_path / "full") == read_history(tmp_path / "cut")
+    assert resumed.x == full.x

@@ -385,3 +385,76 @@ def test_prescribed_speed_drive(engine, foundation):
     # energy integrals at rtol 1e-10 on the scaled state (energy scale 4 pi x 40 N m)
     assert abs(float(balance)) < 1e-6 * float(losses["gas_work"])
     assert abs(float(losses["kinetic_energy_change"])) < 1e-9
+
+
+def _iterations(result):
+    return int(result.stats["periodic_iterations"])
+
+
+def test_start_from_its_own_orbit_takes_one_cycle(engine, foundation, periodic):
+    """A periodic run started from its own orbit (`start=` a Result) evaluates F there
+    once, finds it below the shooting tolerance and keeps that cycle: the same orbit."""
+    again = je.simulate(engine, start=periodic, **foundation)
+    assert bool(again.ok), again.failure
+    assert _iterations(again) == 1 < _iterations(periodic)
+    np.testing.assert_allclose(again.orbit_start, periodic.orbit_start, rtol=1e-9)
+    np.testing.assert_allclose(again.channels["speed"], periodic.channels["speed"], rtol=1e-9)
+    assert periodic.orbit_start.shape == (1,)  # the foundation model's z: the crank speed
+
+
+def test_start_from_a_nearby_design(engine, foundation, periodic):
+    """From the preset's orbit the search for a design with 5 % more load torque skips the
+    warm-up cycle and needs fewer cycles than from rest; both orbits meet the shooting
+    tolerance (newton_tol 1e-8 on the scaled state here), so the speeds agree to ~1e-8."""
+    design = je.with_params(engine, load_torque=1.05 * float(engine.operating.load_torque))
+    cold = je.simulate(design, **foundation)
+    warm = je.simulate(design, start=periodic.orbit_start, **foundation)
+    assert bool(warm.ok), warm.failure
+    assert _iterations(warm) < _iterations(cold)
+    np.testing.assert_allclose(warm.channels["speed"], cold.channels["speed"], rtol=1e-7)
+    np.testing.assert_allclose(warm.losses["load_work"], cold.losses["load_work"], rtol=1e-7)
+
+
+def test_non_finite_start_searches_from_rest(engine, foundation, periodic):
+    """A NaN start (what a failed run leaves) is a search from rest: the same cycles and
+    orbit as no start, from the one program that also serves warm starts."""
+    cold = je.simulate(engine, start=jnp.full((1,), jnp.nan), **foundation)
+    assert _iterations(cold) == _iterations(periodic)
+    np.testing.assert_allclose(cold.channels["speed"], periodic.channels["speed"], rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        (dict(start=jnp.zeros(3)), "shape (3,); allowed (1,)"),
+        (dict(start=jnp.zeros(1), cycles=2), "allowed with cycles=None"),
+    ],
+)
+def test_bad_start_is_rejected(engine, foundation, kw, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        je.simulate(engine, **{**foundation, **kw})
+
+
+def test_transient_result_is_no_start(engine, foundation, transient2):
+    assert transient2.orbit_start is None
+    with pytest.raises(ValueError, match="start: a Result of a transient run"):
+        je.simulate(engine, start=transient2, **foundation)
+
+
+def test_gradient_and_vmap_with_a_start(engine, foundation, periodic):
+    """The periodic gradient from a warm start is the implicit-function derivative at the
+    orbit it finds: equal to the cold one to the orbits' difference (~1e-8); under vmap a
+    traced start, NaN for one member, gives each member's separate call."""
+
+    def mean_speed(x, start):
+        e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
+        return jnp.mean(je.simulate(e, start=start, **foundation).channels["speed"])
+
+    cold = jax.grad(mean_speed)(_GRADIENT_POINT, None)
+    warm = jax.grad(mean_speed)(_GRADIENT_POINT, periodic.orbit_start)
+    np.testing.assert_allclose(warm, cold, rtol=1e-6)
+
+    starts = jnp.stack([periodic.orbit_start, jnp.full((1,), jnp.nan)])
+    batched = jax.vmap(mean_speed, in_axes=(None, 0))(_GRADIENT_POINT, starts)
+    for k in range(2):
+        np.testing.assert_allclose(batched[k], mean_speed(_GRADIENT_POINT, starts[k]), rtol=1e-9)
