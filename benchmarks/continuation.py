@@ -5,6 +5,7 @@ Not a timed test: run it by hand, e.g.
 
     .venv/bin/python benchmarks/continuation.py                  # coupled E6, periodic
     .venv/bin/python benchmarks/continuation.py --steps 2 --json /tmp/c.json   # smoke run
+    .venv/bin/python benchmarks/continuation.py --optimise 20   # experiments/optimise_e6.py
 
 The walk: from the E6 preset, `--steps` designs each a few percent from the last in
 crank offset, skirt and bearing clearance and ring tension (seeded). Two Pipelines of the
@@ -14,6 +15,11 @@ total friction (what `optimise` asks at an accepted step) and then its values at
 half-step trial (what a backtracking line search asks), timed alternately in one
 process. Prints per design the wall times, the search cycles, and how far the two
 total frictions and gradients are apart; writes them with the machine as JSON.
+
+With `--optimise STEPS`: instead, `experiments/optimise_e6.py`'s problem (coupled E6,
+four variables, its film and asperity limits, quasi-Newton) run for STEPS steps three
+times in one process, from rest, by continuation, from rest again (the first run pays
+the compile); prints each run's wall time, simulations, search cycles and optimum.
 """
 
 from __future__ import annotations
@@ -57,9 +63,52 @@ def _timed(f, *args, **kw):
     return out, time.perf_counter() - t0
 
 
+def optimisations(engine: je.Engine, steps: int) -> list[dict]:
+    """`optimise_e6`'s problem from rest, by continuation and from rest again."""
+    sys.path.insert(
+        0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "experiments")
+    )
+    from optimise_e6 import CTOL, problem_spec
+    from optimise_e6 import NAMES as VARIABLES
+
+    from optim.optimise import optimise
+    from optim.problem import MODELS
+
+    options = dict(MODELS["coupled"])
+    spec = problem_spec(engine, options)[0]
+    runs = []
+    for continuation in (False, True, False):
+        pipeline = Pipeline(engine, options, continuation=continuation)
+        t0 = time.perf_counter()
+        res = optimise(
+            engine, VARIABLES, spec, options=options, steps=steps, ctol=CTOL, pipeline=pipeline
+        )
+        run = dict(
+            continuation=continuation,
+            wall_s=time.perf_counter() - t0,
+            steps=res.steps,
+            simulations=res.simulations,
+            gradients=res.gradients,
+            search_cycles=pipeline.search_cycles,
+            stop=res.stop,
+            objective=res.objective,
+            x=res.x,
+            objectives=[r["objective"] for r in res.history],
+        )
+        runs.append(run)
+        print(
+            f"{'continuation' if continuation else 'from rest':>12}: {run['wall_s']:.1f} s, "
+            f"{res.simulations} simulations ({res.gradients} with gradients), "
+            f"{pipeline.search_cycles} search cycles, objective {res.objective:.6f} J",
+            flush=True,
+        )
+    return runs
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=6)
+    parser.add_argument("--optimise", type=int, default=None, metavar="STEPS")
     parser.add_argument(
         "--json", default=None, help="default: benchmarks/results/continuation.json"
     )
@@ -67,6 +116,14 @@ def main() -> None:
     info = machine()
     print(json.dumps(info), flush=True)
     engine = je.presets.ricardo_e6()
+    if args.optimise is not None:
+        out = {
+            "command": " ".join(["benchmarks/continuation.py", *sys.argv[1:]]),
+            "machine": info,
+            "optimisations": optimisations(engine, args.optimise),
+        }
+        _write(out, args.json or _default_path("continuation_optimise.json"))
+        return
     warm = Pipeline(engine)
     cold = Pipeline(engine, continuation=False)
     designs = walk(warm, args.steps)
@@ -125,9 +182,14 @@ def main() -> None:
         "rows": rows,
         "total_s": total,
     }
-    path = args.json or os.path.join(
-        os.path.dirname(os.path.abspath(__file__)), "results", "continuation.json"
-    )
+    _write(out, args.json or _default_path("continuation.json"))
+
+
+def _default_path(name: str) -> str:
+    return os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", name)
+
+
+def _write(out: dict, path: str) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as f:
         json.dump(out, f, indent=2)

@@ -61,6 +61,19 @@ def check_gradient(pipe, keys, variables, rel_step=1e-2) -> dict:
     return out
 
 
+def problem_spec(engine, options):
+    """(the problem's `obj.Spec`, the baseline's quantities): film limits 0.8 x the
+    baseline's ring film ratio and min(3, 0.9 x) the bearings', the ring's asperity load
+    <= 1.2 x the baseline's (the slap limit: the optimiser's own baseline)."""
+    base = quantities(simulate_design(engine, options), engine)
+    film = {"ring": 0.8 * float(base["film_ratio_ring"])}
+    for i in (1, 2, 3):
+        if f"film_ratio_bearing{i}" in base:
+            film[f"bearing{i}"] = min(3.0, 0.9 * float(base[f"film_ratio_bearing{i}"]))
+    asperity = {"ring": 1.2 * float(base["asperity_ring"])}
+    return obj.Spec(film_limits=film, asperity_limits=asperity), base
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="ring-only model (CI)")
@@ -78,13 +91,8 @@ def main(argv=None) -> int:
     engine = je.presets.ricardo_e6()
 
     t = time.perf_counter()
-    base = quantities(simulate_design(engine, options), engine)
+    spec, base = problem_spec(engine, options)
     print(f"baseline: total friction {float(base['loss_total']):.5g} J/cycle")
-    film = {"ring": 0.8 * float(base["film_ratio_ring"])}
-    for i in (1, 2, 3):
-        if f"film_ratio_bearing{i}" in base:
-            film[f"bearing{i}"] = min(3.0, 0.9 * float(base[f"film_ratio_bearing{i}"]))
-    spec = obj.Spec(film_limits=film, asperity_limits={"ring": 1.2 * float(base["asperity_ring"])})
     # the optimiser sets the slap limit from its own first simulation (the baseline);
     # the checks below use the same limit, from `base`
     checked = spec.with_baseline(base)
@@ -148,7 +156,7 @@ def main(argv=None) -> int:
         "options": {k: repr(v) for k, v in options.items()},
         "variables": NAMES,
         "box_si": {k: list(v) for k, v in box.items()},
-        "film_limits": film,
+        "film_limits": dict(spec.film_limits),
         "asperity_limits": dict(spec.asperity_limits),
         "slap_limit_J": checked.slap_limit,
         "baseline_J": float(base["loss_total"]),
