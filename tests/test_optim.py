@@ -248,7 +248,6 @@ def test_beam_dimensions_are_design_variables_only_of_an_elastic_body(engine):
 # ---------------------------------------------------------------- optimisation
 
 
-@pytest.mark.slow
 class Kill(Exception):
     """What a kill does to an optimisation: an exception out of its callback."""
 
@@ -258,6 +257,7 @@ def kill_after_second_step(k, row):
         raise Kill
 
 
+@pytest.mark.slow
 def test_optimise_beats_preset_feasibly_and_resumes_exactly(engine, tmp_path):
     base = quantities(simulate_design(engine, FAST), engine)
     spec = obj.Spec(
