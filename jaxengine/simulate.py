@@ -466,9 +466,14 @@ def mechanism_of(
 
 def orbit_start_size(engine: Engine, **options) -> int:
     """Length of `Result.orbit_start` (`simulate`'s `start`) for `simulate(engine, **options)`."""
-    names = ("secondary_motion", "journal_motion", "conjunctions", "skirt_friction_moment")
-    chosen = {k: options[k] for k in names + ("elastic",) if k in options}
-    return periodic_size(mechanism_of(engine, **chosen))
+    flags = (
+        "secondary_motion",
+        "journal_motion",
+        "conjunctions",
+        "skirt_friction_moment",
+        "elastic",
+    )
+    return periodic_size(mechanism_of(engine, **{k: options[k] for k in flags if k in options}))
 
 
 def simulate(

@@ -87,8 +87,9 @@ class Pipeline:
         self.search_cycles = 0  # cycles the periodic orbit searches ran, all points
         self.continuation = continuation
         self.starts = self.previous_starts = None
-        if {**DEFAULT_OPTIONS, **self.options}.get("cycles") is None:  # periodic
-            n_z = je.orbit_start_size(engine, **{**DEFAULT_OPTIONS, **self.options})
+        run = {**DEFAULT_OPTIONS, **self.options}  # what simulate_design passes
+        if run.get("cycles") is None:  # periodic
+            n_z = je.orbit_start_size(engine, **run)
             shape = (n_z,) if self.points is None else (self.points.shape[0], n_z)
             self.starts = self.previous_starts = np.full(shape, np.nan)
 
