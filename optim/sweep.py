@@ -17,11 +17,14 @@ on the same members whatever the number of devices or processes, so the results 
 bitwise those of the single-device sweep (tests/test_sharding.py).
 
 Where the devices of a round run at once: GPUs, whose programs are dispatched
-asynchronously. XLA's CPU backend returns from a program with a while loop only when it
-has finished, so forced CPU devices run a round's chunks one after the other, no faster
-than one device (docs/performance.md, "Sweeps"); to use every core of a CPU host, start
-one process per core under `jax.distributed` (README). Calling the chunks from threads
-instead deadlocks jaxlib 0.10's CPU client on these programs (measured, session 23).
+asynchronously. XLA's CPU backend returns from a program with host callbacks (diffrax's
+checks of the save times, in every cycle program) only when it has finished, so forced
+CPU devices run a round's chunks one after the other, no faster than one device; to use
+every core of a CPU host, start one process per core under `jax.distributed` (README).
+Threads, one per CPU device, would run the chunks at once (1.3-1.6x on 2 cores, bitwise)
+only with XLA's CPU thread pool larger than the cores (`NPROC`, read when the CPU client
+starts): with one worker per core, the batched LAPACK LU of two programs blocks both
+workers for good (docs/performance.md, "Sweeps on all cores of one process").
 """
 
 from __future__ import annotations
