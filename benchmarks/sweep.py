@@ -12,7 +12,7 @@ With more than one device (CPU devices forced as above: one per core) each size 
 run dealt out: the N designs split into one block per device, each block the same vmapped
 program on its own device, all dispatched before any is awaited (what `optim.sweep` does
 with whole chunks). On GPUs the devices then run at once; on CPU they do not: XLA's CPU
-backend runs one program on about one core and returns from a program with a while loop
+backend returns from a program with host callbacks (diffrax's checks of the save times)
 only when it is done, so the blocks run in turn (one process per core under
 `jax.distributed` is what uses the cores; `optim.sweep`'s docstring).
 

@@ -6,7 +6,8 @@ Not a timed test: run it by hand, e.g.
     .venv/bin/python benchmarks/sweep_processes.py                 # 32 designs, 2 processes
     .venv/bin/python benchmarks/sweep_processes.py --designs 64 --processes 2 --chunk 8
 
-XLA's CPU backend runs one vmapped program on about one core, and forced CPU devices
+XLA's CPU backend spreads one vmapped program over the cores only in part (its process's
+CPU time ~1.6x its wall time on 2 cores), and forced CPU devices
 (`--xla_force_host_platform_device_count`) run their chunks in turn (`optim.sweep`'s
 docstring), so on a CPU host the cores are used by processes: each runs its share of
 every round of chunks and the results are exchanged. Both runs are `optim.sweep` of the
