@@ -24,7 +24,8 @@ every core of a CPU host, start one process per core under `jax.distributed` (RE
 Threads, one per CPU device, would run the chunks at once (1.3-1.6x on 2 cores, bitwise)
 only with XLA's CPU thread pool larger than the cores (`NPROC`, read when the CPU client
 starts): with one worker per core, the batched LAPACK LU of two programs blocks both
-workers for good (docs/performance.md, "Sweeps on all cores of one process").
+workers for good. That larger pool slows every single-design run 1.4-2x, so the rounds
+are not threaded (docs/performance.md, "Sweeps on all cores of one process").
 """
 
 from __future__ import annotations
