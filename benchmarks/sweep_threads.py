@@ -35,8 +35,8 @@ import argparse
 import json
 import os
 import sys
-import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -67,23 +67,14 @@ def main() -> None:
     program = jax.jit(jax.vmap(single(engine, periodic=False)))
     blocks = [jax.device_put(b, d) for b, d in zip((xs[:n], xs[n:]), jax.devices(), strict=True)]
     t0 = time.perf_counter()
-    serial_out = [jax.block_until_ready(program(b)) for b in blocks]
+    jax.block_until_ready([program(b) for b in blocks])  # one compile per device
     print(f"first calls (compile + run) {time.perf_counter() - t0:.1f} s", flush=True)
 
     def at_once():
         if args.mode == "dispatch":
             return jax.block_until_ready([program(b) for b in blocks])
-        out = [None, None]
-
-        def run(i):
-            out[i] = jax.block_until_ready(program(blocks[i]))
-
-        threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        return out
+        with ThreadPoolExecutor(len(blocks)) as pool:
+            return list(pool.map(lambda b: jax.block_until_ready(program(b)), blocks))
 
     rows = []
     for r in range(args.rounds):
