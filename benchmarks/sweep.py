@@ -10,11 +10,11 @@ Not a timed test: run it by hand, e.g.
 
 With more than one device (CPU devices forced as above: one per core) each size is also
 run dealt out: the N designs split into one block per device, each block the same vmapped
-program on its own device, all dispatched before any is awaited (what `optim.sweep` does
-with whole chunks). On GPUs the devices then run at once; on CPU they do not: XLA's CPU
-backend returns from a program with host callbacks (diffrax's checks of the save times)
-only when it is done, so the blocks run in turn (one process per core under
-`jax.distributed` is what uses the cores; `optim.sweep`'s docstring).
+program on its own device, dispatched as `optim.sweep` does with whole chunks: on GPUs all
+before any is awaited, so the devices run at once; on CPU devices each awaited before the
+next, so the blocks run in turn (one process per core under `jax.distributed` is what uses
+the cores; `optim.sweep`'s docstring says why: two batched LAPACK LUs at once on a pool
+of one worker per core deadlock).
 
 The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the
@@ -87,9 +87,14 @@ def _timed(f, *args):
 
 
 def _dealt(vmapped, xs, devices):
-    """vmapped on one block of xs per device, dispatched together; joined on the host."""
+    """vmapped on one block of xs per device, dispatched as `optim.sweep` does (together
+    on GPUs, one after the other on CPU devices); joined on the host."""
     blocks = np.array_split(np.asarray(xs), len(devices))
-    running = [vmapped(jax.device_put(b, d)) for b, d in zip(blocks, devices, strict=True)]
+    running = []
+    for b, d in zip(blocks, devices, strict=True):
+        running.append(vmapped(jax.device_put(b, d)))
+        if d.platform == "cpu":
+            jax.block_until_ready(running[-1])
     losses, oks, _ = zip(*jax.block_until_ready(running), strict=True)
     return np.concatenate([np.asarray(v) for v in losses]), np.concatenate(
         [np.asarray(v) for v in oks]

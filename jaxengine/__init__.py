@@ -19,6 +19,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 from . import presets, tribology  # noqa: E402
+from ._cache import enable_compilation_cache  # noqa: E402
 from .config import ConfigError, dump, load, validate  # noqa: E402
 from .params import (  # noqa: E402
     DESIGN_PARAMS,
@@ -40,6 +41,7 @@ __all__ = [
     "SimulationError",
     "design_params",
     "dump",
+    "enable_compilation_cache",
     "engine_order_spectrum",
     "get_param",
     "load",

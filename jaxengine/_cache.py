@@ -1,9 +1,10 @@
 """JAX's persistent compilation cache for command-line runs.
 
-A first `simulate` compiles for tens of seconds. The on-disk cache is meant to let a
-second `jaxengine simulate` in a new process skip that, but JAX does not store programs
-with host callbacks, and diffrax's argument checks (`eqx.error_if` on `saveat.ts`) put
-such callbacks into every cycle program: only the small programs are cached for now.
+A first `simulate` compiles for several seconds to tens of seconds; with the on-disk cache
+a second `jaxengine simulate` in a new process loads the compiled programs instead (JAX
+skips programs with host callbacks, which is why jaxengine traces diffrax's argument
+checks without them: `jaxengine._diffrax`). Measured in docs/performance.md, "The
+persistent compilation cache (session 29)".
 """
 
 from __future__ import annotations

@@ -44,6 +44,7 @@ import jax
 import jax.numpy as jnp
 
 from . import rosw
+from ._diffrax import diffeqsolve
 from .rodas import iteration_matrix_lu, linearise, lu_solve
 
 CHUNK = 128
@@ -67,7 +68,7 @@ def _step(field, args, active, t0, y0, h):
 
 
 def _solve(field, y0, args, span, save_ts, controller, max_steps, active):
-    return diffrax.diffeqsolve(
+    return diffeqsolve(
         diffrax.ODETerm(field),
         rosw.Ros34PW2(active=active, jacobian_age=1, frozen_jacobian=True),
         t0=0.0,

@@ -49,6 +49,7 @@ import optimistix as optx
 from jax.extend import core as jcore
 
 from . import rosw
+from ._diffrax import diffeqsolve
 from .narrow import narrowed
 from .rodas import linearise_along, traced_once
 
@@ -222,7 +223,7 @@ def solve_with_sensitivities(
     args_tangents = tuple(
         d if m else None for d, m in zip(jax.tree.leaves(d_args), moving, strict=True)
     )
-    sol = diffrax.diffeqsolve(
+    sol = diffeqsolve(
         diffrax.ODETerm(pair_field(field)),
         Ros34PW2Sensitivity(active=active, tangent_weight=tangent_weight),
         t0=0.0,

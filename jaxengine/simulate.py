@@ -20,6 +20,7 @@ import optimistix as optx
 
 from . import dynamics
 from . import model as model_lib
+from ._diffrax import diffeqsolve
 from .dynamics import Mechanism
 from .kinematics import tdc_angle
 from .params import Engine
@@ -294,7 +295,7 @@ def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
         saveat = diffrax.SaveAt(ts=ts, t1=True)
     else:
         saveat = diffrax.SaveAt(t1=True)
-    return diffrax.diffeqsolve(
+    return diffeqsolve(
         diffrax.ODETerm(vector_field),
         _solver(numerics.solver, layout, numerics.jacobian_age),
         t0=phi0,

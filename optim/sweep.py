@@ -17,15 +17,16 @@ on the same members whatever the number of devices or processes, so the results 
 bitwise those of the single-device sweep (tests/test_sharding.py).
 
 Where the devices of a round run at once: GPUs, whose programs are dispatched
-asynchronously. XLA's CPU backend returns from a program with host callbacks (diffrax's
-checks of the save times, in every cycle program) only when it has finished, so forced
-CPU devices run a round's chunks one after the other, no faster than one device; to use
-every core of a CPU host, start one process per core under `jax.distributed` (README).
-Threads, one per CPU device, would run the chunks at once (1.3-1.6x on 2 cores, bitwise)
-only with XLA's CPU thread pool larger than the cores (`NPROC`, read when the CPU client
-starts): with one worker per core, the batched LAPACK LU of two programs blocks both
-workers for good. That larger pool slows every single-design run 1.4-2x, so the rounds
-are not threaded (docs/performance.md, "Sweeps on all cores of one process").
+asynchronously. On CPU devices each chunk is awaited before the next is dispatched, so
+forced CPU devices run a round's chunks one after the other, no faster than one device;
+to use every core of a CPU host, start one process per core under `jax.distributed`
+(README). Since session 29 the cycle programs have no host callbacks (jaxengine/_diffrax.py)
+and would run at once on two CPU devices (8 designs dealt over two: 1.6x one device),
+but with one XLA worker per core the batched LAPACK LU of two programs at once blocks
+both workers for good (32 designs a device hung); a pool larger than the cores (`NPROC`,
+read when the CPU client starts) prevents that but slows every single-design run 1.4-2x
+(docs/performance.md, "Sweeps on all cores of one process", "The persistent compilation
+cache (session 29)").
 """
 
 from __future__ import annotations
@@ -109,8 +110,8 @@ def _run_chunk(names: tuple, options: tuple, engine, designs):
 def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | None]:
     """Run this process's blocks of one round, block j on local device j, and return
     their quantities (numpy, padded to `chunk` rows) in block order, None where a
-    device had no block. All blocks are dispatched before any is awaited (on GPUs the
-    devices then run at once; on CPU each call returns when its block is done); each
+    device had no block. On GPUs all blocks are dispatched before any is awaited (the
+    devices then run at once); on CPU devices each is awaited before the next; each
     block is the single-device program on its own device, so a member's result does not
     depend on how many devices or processes share the sweep."""
     running = []
@@ -118,6 +119,8 @@ def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | N
         block = designs[rows]
         pad = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])
         running.append(_run_chunk(*static, engine, jax.device_put(pad, device)))
+        if device.platform == "cpu":  # one at a time: two at once can deadlock (module doc)
+            jax.block_until_ready(running[-1])
     return [as_numpy(q) for q in running] + [None] * (len(devices) - len(running))
 
 
