@@ -10,11 +10,11 @@ Not a timed test: run it by hand, e.g.
 
 With more than one device (CPU devices forced as above: one per core) each size is also
 run dealt out: the N designs split into one block per device, each block the same vmapped
-program on its own device, dispatched as `optim.sweep` does with whole chunks: on GPUs all
-before any is awaited, so the devices run at once; on CPU devices each awaited before the
-next, so the blocks run in turn (one process per core under `jax.distributed` is what uses
-the cores; `optim.sweep`'s docstring says why: two batched LAPACK LUs at once on a pool
-of one worker per core deadlock).
+program on its own device, dispatched as `optim.sweep` does with whole chunks: all before
+any is awaited, so the devices run at once, except on CPU devices for a program that
+calls LAPACK (then one after the other: two batched LAPACK calls at once deadlock XLA's
+pool of one worker per core; `optim.sweep`'s docstring). The rigid model's programs call
+none (`jaxengine.linalg`).
 
 The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the
@@ -86,14 +86,15 @@ def _timed(f, *args):
     return out, time.perf_counter() - t0
 
 
-def _dealt(vmapped, xs, devices):
-    """vmapped on one block of xs per device, dispatched as `optim.sweep` does (together
-    on GPUs, one after the other on CPU devices); joined on the host."""
+def _dealt(vmapped, xs, devices, at_once):
+    """vmapped on one block of xs per device, dispatched as `optim.sweep` does (all
+    before any is awaited when `at_once`, else each awaited before the next); joined on
+    the host."""
     blocks = np.array_split(np.asarray(xs), len(devices))
     running = []
     for b, d in zip(blocks, devices, strict=True):
         running.append(vmapped(jax.device_put(b, d)))
-        if d.platform == "cpu":
+        if not at_once:
             jax.block_until_ready(running[-1])
     losses, oks, _ = zip(*jax.block_until_ready(running), strict=True)
     return np.concatenate([np.asarray(v) for v in losses]), np.concatenate(
@@ -156,8 +157,12 @@ def main() -> None:
         }
         dealt = ""
         if len(devices) > 1 and n >= len(devices):
-            _timed(_dealt, vmapped, xs[:n], devices)  # compiles the block size
-            (d_losses, d_oks), d_wall = _timed(_dealt, vmapped, xs[:n], devices)
+            block = np.array_split(np.asarray(xs[:n]), len(devices))[0]
+            at_once = all(d.platform != "cpu" for d in devices) or (
+                "lapack" not in vmapped.lower(block).as_text()  # optim.sweep's rule
+            )
+            _timed(_dealt, vmapped, xs[:n], devices, at_once)  # compiles the block size
+            (d_losses, d_oks), d_wall = _timed(_dealt, vmapped, xs[:n], devices, at_once)
             d_diff = np.max(np.abs(d_losses - loop_losses[:n]) / np.abs(loop_losses[:n]))
             row.update(
                 devices=len(devices),

@@ -10,7 +10,7 @@ One process with two CPU devices (`jax_num_cpu_devices`), each given --designs o
 `sweep.py`'s Latin hypercube (one coupled cycle from rest a design) as one vmapped call
 of the same jitted program. Timed in rounds: the two calls one after the other, then the
 two at once, from two Python threads (`--mode threads`) or dispatched back to back from
-one (`--mode dispatch`; set EQX_ON_ERROR=nan for it, below). Prints designs per second,
+one (`--mode dispatch`, below). Prints designs per second,
 the gain, and whether the concurrent results are bitwise the serial ones; writes them
 with the machine as JSON.
 
@@ -23,10 +23,12 @@ Two findings this measures (docs/performance.md, "Sweeps on all cores of one pro
   pool and blocks its own worker until the pieces are done, and with both workers so
   blocked nothing runs the pieces (gdb: both in `jax::ParallelBatchMap` inside
   `LuDecomposition`).
-* diffrax checks traced save times with `eqx.error_if` host callbacks; a program with
-  them returns from its call only when done, so calls from one thread run one after the
-  other. With EQX_ON_ERROR=nan (set before the run, no callbacks) they return at once and
-  the two devices run together; threads need neither.
+* diffrax checks traced save times with `eqx.error_if`, host callbacks under equinox's
+  default; a program with them returns from its call only when done, so calls from one
+  thread ran one after the other (session 28 measured `--mode dispatch` with
+  EQX_ON_ERROR=nan). Since session 29 jaxengine traces those checks without callbacks
+  (jaxengine/_diffrax.py), so dispatched calls return at once and the two devices run
+  together; threads need neither.
 """
 
 from __future__ import annotations

@@ -155,4 +155,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    je.enable_compilation_cache()  # as the CLI does: a rerun loads the compiled programs
     raise SystemExit(main())

@@ -377,4 +377,5 @@ def _save(fig, out: Path, stem: str) -> str:
 
 
 if __name__ == "__main__":
+    je.enable_compilation_cache()  # as the CLI does: a rerun loads the compiled programs
     raise SystemExit(main())

@@ -74,4 +74,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    je.enable_compilation_cache()  # as the CLI does: a rerun loads the compiled programs
     main()

@@ -242,4 +242,5 @@ def draw_progress(history, doe: dict, checked_optimum: float, out: Path) -> str:
 
 
 if __name__ == "__main__":
+    je.enable_compilation_cache()  # as the CLI does: a rerun loads the compiled programs
     raise SystemExit(main())

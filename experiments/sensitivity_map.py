@@ -295,4 +295,5 @@ def draw_ranking(S, labels, out: Path) -> str:
 
 
 if __name__ == "__main__":
+    je.enable_compilation_cache()  # as the CLI does: a rerun loads the compiled programs
     raise SystemExit(main())

@@ -74,6 +74,7 @@ from jax.custom_derivatives import (
     custom_vjp_primal_tree_values,
 )
 
+from . import linalg
 from .narrow import narrowed
 from .params import Engine
 from .sensitivity import solve_with_sensitivities
@@ -155,7 +156,7 @@ def find_orbit(engine, mechanism, drive, numerics, start=None) -> Orbit:
         # k = 0 is the warm-up cycle from rest: f = 0 there, so the step is zero. Running it
         # inside the loop keeps a single traced copy of the cycle (compile time).
         k, z, f, b, *_ = carry
-        step = -jnp.linalg.solve(b, f)
+        step = -linalg.solve(b, f)
         # a Newton step is f / (1 - mu) along a mode of multiplier mu: more than ten
         # fixed-point steps means B is nearly singular there, so cap it
         cap = _MAX_STEP_RATIO * _rms(f) / jnp.maximum(_rms(step), 1e-300)
@@ -332,7 +333,7 @@ def _orbit_bwd(mechanism, drive, numerics, saved, cotangent):
     ys_bar = _dense(cotangent.ys, saved.ys_dz[0])
     jacobian = saved.f_dz.T  # dF_i/dz_j: row j of f_dz is the tangent of F along e_j
     z_total = z_bar + jnp.tensordot(saved.ys_dz, ys_bar, axes=ys_bar.ndim)  # zbar + G_z^T ysbar
-    lam = jnp.linalg.solve(jacobian.T, -z_total)
+    lam = linalg.solve(jacobian.T, -z_total)
     p_bar = jnp.tensordot(saved.ys_dp, ys_bar, axes=ys_bar.ndim) + saved.f_dp @ lam
     leaves, treedef = jax.tree.flatten(saved.zero_engine)
     return _spliced(leaves, treedef, saved.active, p_bar), None  # orbit: no cotangent

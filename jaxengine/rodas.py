@@ -32,10 +32,9 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 import numpy as np
 
-from . import narrow
+from . import linalg, narrow
 
 GAMMA = 0.25
 # Stage abscissae c_i and the f_t coefficients d_i (stages 5 and 6 sit at t0 + h, d = 0).
@@ -160,22 +159,19 @@ def _jitted_step(step, solver, narrowed_when_traced, *step_args):
     return step(solver, *step_args)
 
 
-def iteration_matrix_lu(hg, jac):
-    """LU factors of I - hg J with partial pivoting: (lu, permutation), P A = L U
-    (`jax.lax.linalg.lu`; permutation: A's row order in P A)."""
-    lu, _, permutation = jax.lax.linalg.lu(jnp.eye(jac.shape[0], dtype=jac.dtype) - hg * jac)
-    return lu, permutation
+def iteration_matrix_lu(hg, jac) -> linalg.LUFactors:
+    """LU factors of I - hg J with partial pivoting (`linalg.lu_factor`: LAPACK for one
+    system, XLA loops under vmap)."""
+    return linalg.lu_factor(jnp.eye(jac.shape[0], dtype=jac.dtype) - hg * jac)
 
 
-def lu_solve(factors, b):
+def lu_solve(factors: linalg.LUFactors, b):
     """x with A x = b (b: (n,) or (n, k)) from `iteration_matrix_lu`'s factors of A.
 
     Not `jax.scipy.linalg.lu_solve`: that turns the pivots into the permutation at every
     call (a loop of n steps, which a vmapped sweep runs at each of a step's solves); the
-    permutation here comes once with the factorisation."""
-    lu, permutation = factors
-    y = jsl.solve_triangular(lu, b[permutation], lower=True, unit_diagonal=True)
-    return jsl.solve_triangular(lu, y, lower=False)
+    permutation here comes once with the factorisation (`linalg.lu_solve`)."""
+    return linalg.lu_solve(factors, b)
 
 
 def rosenbrock_stages(

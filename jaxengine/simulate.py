@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from . import dynamics
+from . import dynamics, linalg
 from . import model as model_lib
 from ._diffrax import diffeqsolve
 from .dynamics import Mechanism
@@ -215,10 +215,10 @@ def accelerations(engine: Engine, model: model_lib.Model, t, q, qd, extras):
     if model.drive == "dynamometer":
         direction = dynamics.drive_direction(mech, model.crank, q.dtype)  # at the flywheel
         torque = model_lib.drive_torque(engine, direction @ qd)
-        qdd = jnp.linalg.solve(mass, rhs - torque * direction)
+        qdd = linalg.solve(mass, rhs - torque * direction)
     else:  # prescribed speed: phi'' = 0, the drive supplies what the phi equation lacks
         if mech.size > 1:
-            qdd_rest = jnp.linalg.solve(mass[1:, 1:], rhs[1:])
+            qdd_rest = linalg.solve(mass[1:, 1:], rhs[1:])
         else:
             qdd_rest = jnp.zeros((0,), q.dtype)
         torque = rhs[0] - mass[0, 1:] @ qdd_rest  # absorbed torque = - applied drive torque

@@ -17,16 +17,17 @@ on the same members whatever the number of devices or processes, so the results 
 bitwise those of the single-device sweep (tests/test_sharding.py).
 
 Where the devices of a round run at once: GPUs, whose programs are dispatched
-asynchronously. On CPU devices each chunk is awaited before the next is dispatched, so
-forced CPU devices run a round's chunks one after the other, no faster than one device;
-to use every core of a CPU host, start one process per core under `jax.distributed`
-(README). Since session 29 the cycle programs have no host callbacks (jaxengine/_diffrax.py)
-and would run at once on two CPU devices (8 designs dealt over two: 1.6x one device),
-but with one XLA worker per core the batched LAPACK LU of two programs at once blocks
-both workers for good (32 designs a device hung); a pool larger than the cores (`NPROC`,
-read when the CPU client starts) prevents that but slows every single-design run 1.4-2x
-(docs/performance.md, "Sweeps on all cores of one process", "The persistent compilation
-cache (session 29)").
+asynchronously, and CPU devices (forced with XLA_FLAGS as above, one per core) when the
+chunk program calls no LAPACK kernel. jaxengine's rigid models qualify: their solves go
+through `jaxengine.linalg`, which runs a batch's LU factorisations and triangular solves
+as XLA loops, and their cycle programs carry no host callbacks (jaxengine/_diffrax.py), so
+each call returns at once and two CPU devices run two chunks side by side. A program
+with batched LAPACK calls (the elastic bodies' set-up: eigh, Cholesky) runs its chunks
+one after the other on CPU devices: two such calls at once block both workers of XLA's
+pool of one worker per core for good (docs/performance.md, "Sweeps on all cores of one
+process"; a pool larger than the cores, `NPROC`, prevents that but slows every
+single-design run 1.4-2x). Without forced devices a CPU host has one device; one process
+per core under `jax.distributed` (README) uses the cores as well.
 """
 
 from __future__ import annotations
@@ -110,18 +111,37 @@ def _run_chunk(names: tuple, options: tuple, engine, designs):
 def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | None]:
     """Run this process's blocks of one round, block j on local device j, and return
     their quantities (numpy, padded to `chunk` rows) in block order, None where a
-    device had no block. On GPUs all blocks are dispatched before any is awaited (the
-    devices then run at once); on CPU devices each is awaited before the next; each
-    block is the single-device program on its own device, so a member's result does not
-    depend on how many devices or processes share the sweep."""
+    device had no block. All blocks are dispatched before any is awaited, so the devices
+    run at once, unless they are CPU devices and the program calls LAPACK
+    (`_runs_at_once`): then each block is awaited before the next. Each block is the
+    single-device program on its own device, so a member's result does not depend on how
+    many devices or processes share the sweep."""
     running = []
     for rows, device in zip(blocks, devices, strict=False):
         block = designs[rows]
         pad = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])
-        running.append(_run_chunk(*static, engine, jax.device_put(pad, device)))
-        if device.platform == "cpu":  # one at a time: two at once can deadlock (module doc)
+        args = (*static, engine, jax.device_put(pad, device))
+        running.append(_run_chunk(*args))
+        if not _runs_at_once(args, devices):
             jax.block_until_ready(running[-1])
     return [as_numpy(q) for q in running] + [None] * (len(devices) - len(running))
+
+
+def _runs_at_once(chunk_args, devices) -> bool:
+    """Whether a round's chunks may run side by side: on GPUs always; on CPU devices only
+    when the chunk program calls no LAPACK kernel (batched LAPACK calls of two programs at
+    once deadlock XLA's CPU pool, module docstring). jaxengine's rigid models solve with
+    `jaxengine.linalg`, whose batch path calls none; the elastic bodies' set-up (eigh,
+    Cholesky) still does."""
+    if all(d.platform != "cpu" for d in devices):
+        return True
+    key = (*chunk_args[:2], jax.tree.structure(chunk_args[2]), np.shape(chunk_args[3]))
+    if key not in _LAPACK_FREE:
+        _LAPACK_FREE[key] = "lapack" not in _run_chunk.lower(*chunk_args).as_text()
+    return _LAPACK_FREE[key]
+
+
+_LAPACK_FREE: dict = {}  # (names, options, engine tree) -> the chunk program calls no LAPACK
 
 
 def _gather(local: list[dict | None], keys: list[str], chunk: int) -> np.ndarray:
@@ -187,8 +207,8 @@ def sweep(
         max_chunks: stop after this many chunks in this call (an interruption).
         progress: show a tqdm progress bar on stderr.
         devices: this process's devices (default: all local devices); each runs whole
-            chunks, one at a time (side by side with the others on GPUs; in turn on
-            CPU devices, module docstring).
+            chunks, one at a time, side by side with the others (on CPU devices only
+            when the program calls no LAPACK kernel; module docstring).
 
     Returns:
         The sweep as `load_sweep` gives it.
