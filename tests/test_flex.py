@@ -120,12 +120,15 @@ def test_periodic_gradient_matches_central_differences(engine):
     """`jax.grad` of the periodic orbit's total friction with the elastic crank (default
     numerics: the implicit-function pass carries the 12 modal states' tangents too, at 3x
     the tolerance, `periodic.ELASTIC_SENSITIVITY_TOL_RATIO`) against central differences
-    of periodic solves at rtol 1e-7 and newton_tol 1e-8, 1 % steps (bearing clearance;
-    crank offset by 0.1 mm): measured 1.7e-4 and 4.6e-5 apart; with the pass at the
+    of periodic solves at rtol 1e-7 and newton_tol 1e-7, 1 % steps (bearing clearance;
+    crank offset by 0.1 mm): measured 1.7e-4 and 1.4e-5 apart, with the pass at the
     primal tolerance (`tangent_tol_ratio=1`, the default before session 26) 1.7e-4 and
-    3.2e-5, held to the same 1e-3 (at rtol 1e-8 / newton_tol 1e-9 the differences move
-    by 2e-7 and 2e-6). The rigid crank's bearing-clearance slope is 13 % smaller, so the
-    modes' part is tested too."""
+    1.4e-5, held to the same 1e-3. newton_tol 1e-8 (until session 29) sits at the cycle
+    map's noise at rtol 1e-7: the orbit search at +1 % bearing clearance met it or stalled
+    at a residual of 1.5e-6 for 30 cycles depending on rounding (clearance x 1.01 met,
+    x 1.0100001 and x 1.0099999 stalled; session 29's solves swapped the two), while
+    1e-7 converged in 6-7 cycles at all four. The rigid crank's bearing-clearance slope
+    is 13 % smaller, so the modes' part is tested too."""
     names = ("bearing_clearance", "crank_offset")
     x0 = {n: float(je.get_param(engine, n)) for n in names}
     steps = {"bearing_clearance": 1e-2 * x0["bearing_clearance"], "crank_offset": 1e-4}
@@ -138,7 +141,7 @@ def test_periodic_gradient_matches_central_differences(engine):
         "default": jax.grad(total)(at),
         "tangent_tol_ratio=1": jax.grad(lambda x: total(x, tangent_tol_ratio=1.0))(at),
     }
-    tight = dict(rtol=1e-7, atol=1e-7, newton_tol=1e-8)
+    tight = dict(rtol=1e-7, atol=1e-7, newton_tol=1e-7)
     for n in names:
         up = float(total({**x0, n: x0[n] + steps[n]}, **tight))
         down = float(total({**x0, n: x0[n] - steps[n]}, **tight))
