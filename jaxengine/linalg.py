@@ -1,7 +1,8 @@
 """Dense LU solves that call LAPACK for one system and plain XLA loops for a batch.
 
-One system (a single design) is factored by LAPACK (`jax.lax.linalg.lu`, getrf) and
-solved by its triangular solves (trsm), as before. Under `vmap` (a sweep) the same
+One system is factored by LAPACK (`jax.lax.linalg.lu`, getrf) and solved by its
+triangular solves (trsm), as before. (A single design's Jacobian vmaps the field's jvps over
+the tangent directions, so the tangents of its mass solve take the batch path below.) Under `vmap` (a sweep) the same
 factorisation and solves run as `fori_loop`s of batched array operations instead
 (`jax.custom_batching.custom_vmap`): jaxlib's batched LAPACK kernels split their batch
 over XLA's intra-op thread pool and block their worker until the pieces are done, so two
