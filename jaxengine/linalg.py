@@ -1,8 +1,9 @@
 """Dense LU solves that call LAPACK for one system and plain XLA loops for a batch.
 
 One system is factored by LAPACK (`jax.lax.linalg.lu`, getrf) and solved by its
-triangular solves (trsm), as before. (A single design's Jacobian vmaps the field's jvps over
-the tangent directions, so the tangents of its mass solve take the batch path below.) Under `vmap` (a sweep) the same
+triangular solves (trsm), as before; so is a batch of right-hand sides with one set of
+factors (a single design's Jacobian, whose jvps are vmapped over the tangent directions),
+as the columns of one solve. Under `vmap` (a sweep) the same
 factorisation and solves run as `fori_loop`s of batched array operations instead
 (`jax.custom_batching.custom_vmap`): jaxlib's batched LAPACK kernels split their batch
 over XLA's intra-op thread pool and block their worker until the pieces are done, so two
@@ -143,8 +144,20 @@ def _gather_rows(x, permutation):
     return jnp.take_along_axis(x, index, axis=1)
 
 
+def _as_columns(unbatched_solve, lu, permutation, b):
+    """One factorisation, a batch of right-hand sides (b (B, n) or (B, n, k)): the batch
+    as extra columns of one solve (one trsm call, no batch to split). `unbatched_solve`
+    is the custom_vmap function itself, so that an outer vmap over the factors (a sweep
+    of Jacobians) still takes the loops."""
+    columns = jnp.moveaxis(b, 0, -1)  # (n, B) or (n, k, B)
+    x = unbatched_solve(lu, permutation, columns.reshape(b.shape[1], -1))
+    return jnp.moveaxis(x.reshape(columns.shape), -1, 0)
+
+
 @_getrs.def_vmap
 def _getrs_batched(axis_size, in_batched, lu, permutation, b):
+    if not (in_batched[0] or in_batched[1]):  # a Jacobian's tangents: one set of factors
+        return _as_columns(_getrs, lu, permutation, b), True
     lu, permutation, b = _batched(axis_size, in_batched, lu, permutation, b)
     y = _substitute(lu, _gather_rows(b, permutation), lower=True, unit_diagonal=True)
     return _substitute(lu, y, lower=False, unit_diagonal=False), True
@@ -152,6 +165,8 @@ def _getrs_batched(axis_size, in_batched, lu, permutation, b):
 
 @_getrs_transposed.def_vmap
 def _getrs_transposed_batched(axis_size, in_batched, lu, permutation, b):
+    if not (in_batched[0] or in_batched[1]):
+        return _as_columns(_getrs_transposed, lu, permutation, b), True
     lu, permutation, b = _batched(axis_size, in_batched, lu, permutation, b)
     lu_t = jnp.swapaxes(lu, -1, -2)  # U^T lower with U's diagonal, L^T upper unit
     z = _substitute(lu_t, b, lower=True, unit_diagonal=False)

@@ -112,3 +112,23 @@ def test_nested_vmap():
     a, b = a.reshape(2, 3, 5, 5), b.reshape(2, 3, 5)
     x = jax.vmap(jax.vmap(linalg.solve))(a, b)
     np.testing.assert_allclose(x, np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-11)
+
+
+def test_a_batch_of_right_hand_sides_with_one_factorisation_is_one_solve():
+    # a Jacobian's tangents: the factors shared, (B, n) or (B, n, k) right-hand sides as
+    # columns of one LAPACK solve; under an outer vmap over the factors (a sweep of
+    # Jacobians) the loops again, and no custom call
+    a, _ = _systems(3, 6, seed=10)
+    rhs = np.random.default_rng(11).normal(size=(3, 4, 6, 2))
+
+    def per_design(m, r):
+        factors = linalg.lu_factor(m)
+        return jax.vmap(lambda x: linalg.lu_solve(factors, x))(r)
+
+    expected = np.stack([np.linalg.solve(a[i][None], rhs[i]) for i in range(3)])
+    np.testing.assert_allclose(per_design(a[0], rhs[0]), expected[0], rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(jax.vmap(per_design)(a, rhs), expected, rtol=1e-11, atol=1e-12)
+    one = jax.jit(per_design).lower(a[0], rhs[0]).as_text()
+    sweep = jax.jit(jax.vmap(per_design)).lower(a, rhs).as_text()
+    assert re.findall(r"custom_call @(\w+)", one).count("lapack_dtrsm_ffi") == 2
+    assert not re.findall(r"custom_call @\w+", sweep)
