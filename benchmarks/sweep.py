@@ -52,7 +52,7 @@ import jaxengine as je
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from scipy_baseline import machine  # noqa: E402
 
-from optim.sweep import latin_hypercube  # noqa: E402
+from optim.sweep import latin_hypercube, runs_side_by_side  # noqa: E402
 
 NAMES = ("crank_offset", "skirt_clearance", "bearing_clearance", "ring_tension")
 SIZES = (1, 8, 64, 256)
@@ -158,9 +158,7 @@ def main() -> None:
         dealt = ""
         if len(devices) > 1 and n >= len(devices):
             block = np.array_split(np.asarray(xs[:n]), len(devices))[0]
-            at_once = all(d.platform != "cpu" for d in devices) or (
-                "lapack" not in vmapped.lower(block).as_text()  # optim.sweep's rule
-            )
+            at_once = runs_side_by_side(vmapped, (block,), devices)
             _timed(_dealt, vmapped, xs[:n], devices, at_once)  # compiles the block size
             (d_losses, d_oks), d_wall = _timed(_dealt, vmapped, xs[:n], devices, at_once)
             d_diff = np.max(np.abs(d_losses - loop_losses[:n]) / np.abs(loop_losses[:n]))

@@ -3,8 +3,8 @@
 One system is factored by LAPACK (`jax.lax.linalg.lu`, getrf) and solved by its
 triangular solves (trsm), as before; so is a batch of right-hand sides with one set of
 factors (a single design's Jacobian, whose jvps are vmapped over the tangent directions),
-as the columns of one solve. Under `vmap` (a sweep) the same
-factorisation and solves run as `fori_loop`s of batched array operations instead
+as the columns of one solve. Under `vmap` over the factors (a sweep) the factorisation and
+solves run as `fori_loop`s of batched array operations instead
 (`jax.custom_batching.custom_vmap`): jaxlib's batched LAPACK kernels split their batch
 over XLA's intra-op thread pool and block their worker until the pieces are done, so two
 vmapped programs at once (one per CPU device) deadlock on a pool of one worker per core
@@ -106,7 +106,7 @@ def _getrf_batched(axis_size, in_batched, a):
         permutation = jnp.take_along_axis(permutation, swap, axis=1)
         below = rows > k
         multipliers = jnp.where(below, a[:, :, k] / a[:, k, k][:, None], 0.0)  # (B, n)
-        pivot_row_right = jnp.where(rows > k, a[:, k, :], 0.0)  # (B, n)
+        pivot_row_right = jnp.where(below, a[:, k, :], 0.0)  # (B, n), columns > k
         a = a - multipliers[:, :, None] * pivot_row_right[:, None, :]
         a = jnp.where(below[:, None] & (rows == k)[None, :], multipliers[:, :, None], a)
         return a, permutation

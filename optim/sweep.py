@@ -113,7 +113,7 @@ def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | N
     their quantities (numpy, padded to `chunk` rows) in block order, None where a
     device had no block. All blocks are dispatched before any is awaited, so the devices
     run at once, unless they are CPU devices and the program calls LAPACK
-    (`_runs_at_once`): then each block is awaited before the next. Each block is the
+    (`runs_side_by_side`): then each block is awaited before the next. Each block is the
     single-device program on its own device, so a member's result does not depend on how
     many devices or processes share the sweep."""
     running = []
@@ -122,26 +122,34 @@ def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | N
         pad = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])
         args = (*static, engine, jax.device_put(pad, device))
         running.append(_run_chunk(*args))
-        if not _runs_at_once(args, devices):
+        if not _chunks_side_by_side(args, devices):
             jax.block_until_ready(running[-1])
     return [as_numpy(q) for q in running] + [None] * (len(devices) - len(running))
 
 
-def _runs_at_once(chunk_args, devices) -> bool:
-    """Whether a round's chunks may run side by side: on GPUs always; on CPU devices only
-    when the chunk program calls no LAPACK kernel (batched LAPACK calls of two programs at
-    once deadlock XLA's CPU pool, module docstring). jaxengine's rigid models solve with
-    `jaxengine.linalg`, whose batch path calls none; the elastic bodies' set-up (eigh,
-    Cholesky) still does."""
+def runs_side_by_side(program, args, devices) -> bool:
+    """Whether calls of the jitted `program` on `args` may run side by side on `devices`:
+    on GPUs always; on CPU devices only when the program calls no LAPACK kernel (batched
+    LAPACK calls of two programs at once deadlock XLA's CPU pool, module docstring).
+    jaxengine's rigid models solve with `jaxengine.linalg`, whose batch path calls none;
+    the elastic bodies' set-up (eigh, Cholesky) still does. Lowers the program (tracing,
+    no compile): call it once per program."""
     if all(d.platform != "cpu" for d in devices):
         return True
+    return "lapack" not in program.lower(*args).as_text()
+
+
+def _chunks_side_by_side(chunk_args, devices) -> bool:
+    """`runs_side_by_side` for `_run_chunk`, kept per program."""
     key = (*chunk_args[:2], jax.tree.structure(chunk_args[2]), np.shape(chunk_args[3]))
-    if key not in _LAPACK_FREE:
-        _LAPACK_FREE[key] = "lapack" not in _run_chunk.lower(*chunk_args).as_text()
-    return _LAPACK_FREE[key]
+    key += tuple(d.platform for d in devices)
+    if key not in _SIDE_BY_SIDE:
+        _SIDE_BY_SIDE[key] = runs_side_by_side(_run_chunk, chunk_args, devices)
+    return _SIDE_BY_SIDE[key]
 
 
-_LAPACK_FREE: dict = {}  # (names, options, engine tree) -> the chunk program calls no LAPACK
+# (names, options, engine tree, chunk shape, device platforms) -> runs_side_by_side
+_SIDE_BY_SIDE: dict = {}
 
 
 def _gather(local: list[dict | None], keys: list[str], chunk: int) -> np.ndarray:
