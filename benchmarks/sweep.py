@@ -6,10 +6,10 @@ Not a timed test: run it by hand, e.g.
     .venv/bin/python benchmarks/sweep.py                  # one transient cycle a design
     .venv/bin/python benchmarks/sweep.py --periodic       # the periodic orbit a design
     .venv/bin/python benchmarks/sweep.py --sizes 1,8 --json /tmp/sweep.json   # smoke run
-    XLA_FLAGS=--xla_force_host_platform_device_count=2 .venv/bin/python benchmarks/sweep.py
+    JAXENGINE_CPU_DEVICES=1 .venv/bin/python benchmarks/sweep.py   # one CPU device only
 
-With more than one device (CPU devices forced as above: one per core) each size is also
-run dealt out: the N designs split into one block per device, each block the same vmapped
+With more than one device (jaxengine's default on a CPU host: one CPU device per core,
+`JAXENGINE_CPU_DEVICES`; README) each size is also run dealt out: the N designs split into one block per device, each block the same vmapped
 program on its own device, dispatched as `optim.sweep` does with whole chunks: all before
 any is awaited, so the devices run at once, except on CPU devices for a program that
 calls LAPACK (then one after the other: two batched LAPACK calls at once deadlock XLA's

@@ -18,6 +18,40 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+
+def _cpu_devices_wanted() -> int:
+    """CPU devices to create: `JAXENGINE_CPU_DEVICES` ("auto", the default: one per core
+    this process may run on; or a whole number >= 1)."""
+    setting = os.environ.get("JAXENGINE_CPU_DEVICES", "auto").strip().lower()
+    if setting == "auto":
+        return (
+            len(os.sched_getaffinity(0))
+            if hasattr(os, "sched_getaffinity")
+            else os.cpu_count() or 1
+        )
+    if not setting.isdigit() or int(setting) < 1:
+        raise ValueError(
+            f"JAXENGINE_CPU_DEVICES={setting!r}: allowed are 'auto' or a whole number >= 1"
+        )
+    return int(setting)
+
+
+# One CPU device per core, so that `optim.sweep` runs a chunk on every core side by side
+# (docs/performance.md, "One CPU device per core by default (session 30)"); a single
+# design runs as before on device 0. JAX fixes the count when its CPU client starts: a
+# user's own setting (XLA_FLAGS' forced device count, JAX_NUM_CPU_DEVICES) wins, and
+# where JAX has already computed something before this import the count stays as it is.
+_CPU_DEVICES = _cpu_devices_wanted()
+if (
+    _CPU_DEVICES > 1
+    and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", "")
+    and jax.config.jax_num_cpu_devices == -1
+):
+    try:
+        jax.config.update("jax_num_cpu_devices", _CPU_DEVICES)
+    except RuntimeError:  # the backend is already running
+        pass
+
 from . import presets, tribology  # noqa: E402
 from ._cache import enable_compilation_cache  # noqa: E402
 from .config import ConfigError, dump, load, validate  # noqa: E402

@@ -7,27 +7,27 @@ continues with the designs not done yet, nothing lost or run twice. Members whos
 simulation failed are kept, with `ok` False, and reported — never dropped.
 
 Parallel: the chunks are dealt out in rounds, one chunk to every local device
-(`jax.local_devices()`: GPUs, or CPU devices forced with
-`XLA_FLAGS=--xla_force_host_platform_device_count=N`) of every process. Under
-`jax.distributed` (several processes, one per host or per GPU, all with the same number of
-local devices and the same arguments) each process runs its share of a round and the
-results are exchanged (`multihost_utils.process_allgather`), so every process returns the
-whole sweep and process 0 alone writes the file. Each chunk runs the single-device program
-on the same members whatever the number of devices or processes, so the results are
-bitwise those of the single-device sweep (tests/test_sharding.py).
+(`jax.local_devices()`: GPUs, or CPU devices: `import jaxengine` makes one per core,
+`JAXENGINE_CPU_DEVICES`) of every process; the default chunk gives every device a share of a
+short sweep. Under `jax.distributed` (several processes, one per host or per GPU, all with
+the same number of local devices and the same arguments) each process runs its share of a
+round and the results are exchanged (`multihost_utils.process_allgather`), so every process
+returns the whole sweep and process 0 alone writes the file. Each chunk runs the
+single-device program on the same members whatever the number of devices or processes, so
+the results are bitwise those of the single-device sweep with the same chunk
+(tests/test_sharding.py).
 
 Where the devices of a round run at once: GPUs, whose programs are dispatched
-asynchronously, and CPU devices (forced with XLA_FLAGS as above, one per core) when the
-chunk program calls no LAPACK kernel. jaxengine's rigid models qualify: their solves go
-through `jaxengine.linalg`, which runs a batch's LU factorisations and triangular solves
-as XLA loops, and their cycle programs carry no host callbacks (jaxengine/_diffrax.py), so
-each call returns at once and two CPU devices run two chunks side by side. A program
-with batched LAPACK calls (the elastic bodies' set-up: eigh, Cholesky) runs its chunks
-one after the other on CPU devices: two such calls at once block both workers of XLA's
-pool of one worker per core for good (docs/performance.md, "Sweeps on all cores of one
-process"; a pool larger than the cores, `NPROC`, prevents that but slows every
-single-design run 1.4-2x). Without forced devices a CPU host has one device; one process
-per core under `jax.distributed` (README) uses the cores as well.
+asynchronously, and CPU devices when the chunk program calls no LAPACK kernel. jaxengine's
+rigid models qualify: their solves go through `jaxengine.linalg`, which runs a batch's LU
+factorisations and triangular solves as XLA loops, and their cycle programs carry no host
+callbacks (jaxengine/_diffrax.py), so each call returns at once and two CPU devices run two
+chunks side by side. A program with batched LAPACK calls (the elastic bodies' set-up: eigh,
+Cholesky) runs its chunks one after the other on the first CPU device: two such calls at
+once block both workers of XLA's pool of one worker per core for good (docs/performance.md,
+"Sweeps on all cores of one process"; a pool larger than the cores, `NPROC`, prevents that
+but slows every single-design run 1.4-2x). One process per core under `jax.distributed`
+(README, with `JAXENGINE_CPU_DEVICES=1`) uses the cores as well.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from __future__ import annotations
 import functools
 import itertools
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -97,6 +98,20 @@ def default_chunk(n: int) -> int:
     return int(max(1, min(n, 64, memory * 0.25 // _MEMBER_BYTES)))
 
 
+def _spread_chunk(n: int, static, engine, devices, processes: int) -> int:
+    """The default chunk of a sweep of `n` designs: small enough that every device of
+    every process gets a chunk where the sweep is short (at most `default_chunk`).
+    On CPU devices whose chunks cannot run side by side (`runs_side_by_side`), the
+    devices of one process take turns, so only the processes count."""
+    parallel = processes * len(devices)
+    spread = default_chunk(-(-n // parallel))
+    if spread < default_chunk(n) and len(devices) > 1:
+        probe = jax.device_put(np.zeros((spread, len(static[0]))), devices[0])
+        if not _chunks_side_by_side((*static, engine, probe), devices):
+            spread = default_chunk(-(-n // processes))
+    return spread
+
+
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _run_chunk(names: tuple, options: tuple, engine, designs):
     """`quantities` of each row of `designs`, vmapped (one compilation per model and names)."""
@@ -111,19 +126,24 @@ def _run_chunk(names: tuple, options: tuple, engine, designs):
 def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | None]:
     """Run this process's blocks of one round, block j on local device j, and return
     their quantities (numpy, padded to `chunk` rows) in block order, None where a
-    device had no block. All blocks are dispatched before any is awaited, so the devices
-    run at once, unless they are CPU devices and the program calls LAPACK
-    (`runs_side_by_side`): then each block is awaited before the next. Each block is the
-    single-device program on its own device, so a member's result does not depend on how
-    many devices or processes share the sweep."""
-    running = []
-    for rows, device in zip(blocks, devices, strict=False):
+    device had no block. Where the devices run side by side (`runs_side_by_side`) each
+    block is dispatched from a thread of its own, so that the first round compiles the
+    program for every device at once (an executable belongs to one device) and all run
+    before any is awaited; otherwise every block runs on the first device, each awaited
+    before the next. Each block is the single-device program, so a member's result does
+    not depend on how many devices or processes share the sweep."""
+
+    def call(rows, device):
         block = designs[rows]
         pad = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])
-        args = (*static, engine, jax.device_put(pad, device))
-        running.append(_run_chunk(*args))
-        if not _chunks_side_by_side(args, devices):
-            jax.block_until_ready(running[-1])
+        return _run_chunk(*static, engine, jax.device_put(pad, device))
+
+    first = (*static, engine, jax.device_put(designs[blocks[0][:1].repeat(chunk)], devices[0]))
+    if len(blocks) > 1 and _chunks_side_by_side(first, devices):
+        with ThreadPoolExecutor(len(blocks)) as pool:
+            running = list(pool.map(call, blocks, devices))
+    else:
+        running = [jax.block_until_ready(call(rows, devices[0])) for rows in blocks]
     return [as_numpy(q) for q in running] + [None] * (len(devices) - len(running))
 
 
@@ -208,7 +228,11 @@ def sweep(
         names: the design parameters each row of `designs` sets.
         designs: (N, len(names)) values [SI].
         options: `je.simulate` keyword arguments (model, numerics); `throw` is False.
-        chunk: members per vmapped call (default `default_chunk`).
+        chunk: members per vmapped call (default: `default_chunk` of the designs' share
+            of one device, so that a short sweep still uses every device). A member's
+            result is bitwise the same for the same chunk whatever the devices;
+            another chunk compiles another program, whose results may differ in the
+            last bits (~1e-8 relative).
         out: folder for `sweep.npz` (None: kept in memory only).
         resume: continue the sweep in `out` (same names and designs); only the designs
             not done yet are run, in chunks of `chunk`.
@@ -226,9 +250,10 @@ def sweep(
     if designs.shape[1] != len(names) or designs.shape[0] == 0:
         raise ConfigError(f"designs of shape {designs.shape} for {len(names)} parameter(s)")
     n = designs.shape[0]
-    chunk = default_chunk(n) if chunk is None else int(chunk)
     devices = list(jax.local_devices() if devices is None else devices)
     processes, me = jax.process_count(), jax.process_index()
+    static = (tuple(names), tuple(sorted(dict(options or {}).items())))
+    chunk = _spread_chunk(n, static, engine, devices, processes) if chunk is None else int(chunk)
     path = None if out is None else Path(out) / SWEEP_FILE
     done = np.zeros(n, dtype=bool)
     values: dict[str, np.ndarray] = {}
@@ -249,7 +274,6 @@ def sweep(
         values["ok"] = old["ok"].astype(np.float64)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-    static = (tuple(names), tuple(sorted(dict(options or {}).items())))
     pending = np.flatnonzero(~done)
     blocks = [pending[s : s + chunk] for s in range(0, len(pending), chunk)]
     if max_chunks is not None:

@@ -46,7 +46,10 @@ LOCAL = COMMON + textwrap.dedent(
     assert len(jax.local_devices()) == 4, jax.local_devices()
     spread = run()
     single = run(devices=jax.local_devices()[:1])
-    print(json.dumps({"ok": bool(single["ok"].all()), "same": same(spread, single)}))
+    # the default chunk gives each of the four devices a share: 2, 2, 2 and none
+    default = sweep(engine, ["ring_tension"], designs, options=options)
+    report = {"spread": same(spread, single), "default chunk": same(default, single)}
+    print(json.dumps({"ok": bool(single["ok"].all()), "same": report}))
     """
 )
 
@@ -104,7 +107,7 @@ def test_sweep_over_four_devices_is_bitwise_the_single_device_sweep():
     assert done.returncode == 0, done.stderr[-3000:]
     report = _last_json(done.stdout)
     assert report["ok"]
-    assert all(report["same"].values()), report
+    assert all(all(kind.values()) for kind in report["same"].values()), report
 
 
 def _free_port() -> int:
