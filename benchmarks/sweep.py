@@ -9,12 +9,13 @@ Not a timed test: run it by hand, e.g.
     JAXENGINE_CPU_DEVICES=1 .venv/bin/python benchmarks/sweep.py   # one CPU device only
 
 With more than one device (jaxengine's default on a CPU host: one CPU device per core,
-`JAXENGINE_CPU_DEVICES`; README) each size is also run dealt out: the N designs split into one block per device, each block the same vmapped
-program on its own device, dispatched as `optim.sweep` does with whole chunks: all before
-any is awaited, so the devices run at once, except on CPU devices for a program that
-calls LAPACK (then one after the other: two batched LAPACK calls at once deadlock XLA's
-pool of one worker per core; `optim.sweep`'s docstring). The rigid model's programs call
-none (`jaxengine.linalg`).
+`JAXENGINE_CPU_DEVICES`; README) each size is also run dealt out: the N designs split
+into one block per device, each block the same vmapped program on its own device,
+dispatched as `optim.sweep` does with whole chunks: all before any is awaited, so the
+devices run at once, except on CPU devices for a program that makes batched LAPACK calls
+(then one after the other: two batched LAPACK calls at once deadlock XLA's pool of one
+worker per core; `optim.sweep`'s docstring). The rigid model's programs make none
+(`jaxengine.linalg`).
 
 The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the

@@ -18,16 +18,19 @@ the results are bitwise those of the single-device sweep with the same chunk
 (tests/test_sharding.py).
 
 Where the devices of a round run at once: GPUs, whose programs are dispatched
-asynchronously, and CPU devices when the chunk program calls no LAPACK kernel. jaxengine's
-rigid models qualify: their solves go through `jaxengine.linalg`, which runs a batch's LU
-factorisations and triangular solves as XLA loops, and their cycle programs carry no host
-callbacks (jaxengine/_diffrax.py), so each call returns at once and two CPU devices run two
-chunks side by side. A program with batched LAPACK calls (the elastic bodies' set-up: eigh,
-Cholesky) runs its chunks one after the other on the first CPU device: two such calls at
-once block both workers of XLA's pool of one worker per core for good (docs/performance.md,
-"Sweeps on all cores of one process"; a pool larger than the cores, `NPROC`, prevents that
-but slows every single-design run 1.4-2x). One process per core under `jax.distributed`
-(README, with `JAXENGINE_CPU_DEVICES=1`) uses the cores as well.
+asynchronously, and CPU devices when the chunk program makes no batched LAPACK call.
+jaxengine's rigid models qualify: their solves go through `jaxengine.linalg`, which runs a
+batch's LU factorisations and triangular solves as XLA loops, and their cycle programs carry
+no host callbacks (jaxengine/_diffrax.py), so each call returns at once and two CPU devices
+run two chunks side by side. The elastic bodies' modal set-up calls LAPACK (eigh, Cholesky)
+on one matrix at a time when the swept parameters leave the bodies alone, which runs in the
+caller's thread, so those chunks run side by side too. A program with batched LAPACK calls
+(a sweep of an elastic body's own dimensions) runs its chunks one after the other on the
+first CPU device: two such calls at once block both workers of XLA's pool of one worker per
+core for good (docs/performance.md, "Sweeps on all cores of one process"; a pool larger than
+the cores, `NPROC`, prevents that but slows every single-design run 1.4-2x). One process per
+core under `jax.distributed` (README, with `JAXENGINE_CPU_DEVICES=1`) uses the cores as
+well.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from __future__ import annotations
 import functools
 import itertools
 import os
+import re
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -149,14 +153,38 @@ def _run_round(static, engine, designs, blocks, chunk, devices) -> list[dict | N
 
 def runs_side_by_side(program, args, devices) -> bool:
     """Whether calls of the jitted `program` on `args` may run side by side on `devices`:
-    on GPUs always; on CPU devices only when the program calls no LAPACK kernel (batched
-    LAPACK calls of two programs at once deadlock XLA's CPU pool, module docstring).
+    on GPUs always; on CPU devices only when the program makes no batched LAPACK call
+    (`batched_lapack_calls`; two at once deadlock XLA's CPU pool, module docstring).
     jaxengine's rigid models solve with `jaxengine.linalg`, whose batch path calls none;
-    the elastic bodies' set-up (eigh, Cholesky) still does. Lowers the program (tracing,
-    no compile): call it once per program."""
+    the elastic bodies' modal set-up calls LAPACK on one matrix at a time where the
+    swept parameters leave the bodies alone. Lowers the program (tracing, no compile):
+    call it once per program."""
     if all(d.platform != "cpu" for d in devices):
         return True
-    return "lapack" not in program.lower(*args).as_text()
+    return not batched_lapack_calls(program.lower(*args).as_text())
+
+
+def batched_lapack_calls(stablehlo: str) -> list[str]:
+    """The LAPACK custom calls of a lowered program (StableHLO text) with an operand of
+    more than two dimensions: jaxlib splits such a call's batch over XLA's intra-op pool
+    and blocks its worker until the pieces are done, while a call on one matrix runs in
+    its caller's thread (jaxlib 0.10's `ParallelBatchMap` runs a batch that fits one
+    piece inline)."""
+    batched = []
+    for line in stablehlo.splitlines():
+        call = re.search(r"custom_call @(lapack_\w+)\(", line)
+        if call is None:
+            continue
+        batch_dims = re.search(r'num_batch_dims = "([0-9]+)"', line)
+        if batch_dims is not None:
+            if int(batch_dims.group(1)) > 0:
+                batched.append(call.group(1))
+            continue
+        operands = line[line.rindex(" : (") + 4 :].split(") -> ")[0]
+        shapes = re.findall(r"tensor<((?:[0-9?]+x)*)\w+>", operands)
+        if any(shape.count("x") > 2 for shape in shapes):
+            batched.append(call.group(1))
+    return batched
 
 
 def _chunks_side_by_side(chunk_args, devices) -> bool:

@@ -144,6 +144,43 @@ def test_sweep_reports_failed_members(engine):
     assert data["done"].all() and not data["ok"].any()
 
 
+def test_batched_lapack_calls_names_only_the_batched_ones():
+    import jax
+    import jax.numpy as jnp
+
+    from optim.sweep import batched_lapack_calls
+
+    def text(f, *args):
+        return jax.jit(f).lower(*args).as_text()
+
+    assert batched_lapack_calls(text(jnp.linalg.solve, jnp.eye(3), jnp.ones(3))) == []
+    assert batched_lapack_calls(text(jnp.linalg.eigh, jnp.eye(3))) == []
+    many = text(jax.vmap(jnp.linalg.solve), jnp.ones((4, 3, 3)), jnp.ones((4, 3)))
+    assert "lapack_dgetrf_ffi" in batched_lapack_calls(many)
+    assert batched_lapack_calls(text(jax.vmap(jnp.linalg.eigh), jnp.ones((4, 3, 3)))) == [
+        "lapack_dsyevd_ffi"
+    ]
+    # without jaxlib's num_batch_dims attribute the operands' ranks decide
+    call = "%0 = stablehlo.custom_call @lapack_dpotrf_ffi(%x) {api_version = 4 : i32} : "
+    assert batched_lapack_calls(call + "(tensor<4x6x6xf64>) -> tensor<4x6x6xf64>")
+    assert not batched_lapack_calls(call + "(tensor<6x6xf64>) -> tensor<6x6xf64>")
+
+
+def test_elastic_sweep_chunks_run_side_by_side_unless_the_bodies_are_swept():
+    # the modal set-up calls LAPACK on one matrix when the swept parameters leave the
+    # bodies alone; sweeping a body's own dimension batches its eigh
+    import jax
+
+    from optim.sweep import _run_chunk, runs_side_by_side
+
+    elastic = je.presets.ricardo_e6(elastic_crank=True)
+    cpus = jax.devices("cpu")
+    for names, side_by_side in ((("crank_offset",), True), (("crank_web_thickness",), False)):
+        x = np.full((2, 1), float(je.get_param(elastic, names[0])))
+        args = (names, (("cycles", 1),), elastic, x)
+        assert runs_side_by_side(_run_chunk, args, cpus * 2) is side_by_side, names
+
+
 @pytest.mark.slow
 def test_sweep_64_equals_loop_and_throughput(engine, capsys):
     import time
