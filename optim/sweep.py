@@ -259,8 +259,8 @@ def sweep(
         chunk: members per vmapped call (default: `default_chunk` of the designs' share
             of one device, so that a short sweep still uses every device). A member's
             result is bitwise the same for the same chunk whatever the devices;
-            another chunk compiles another program, whose results may differ in the
-            last bits (~1e-8 relative).
+            another chunk compiles another program, whose results may differ within
+            the solver's tolerance (one cycle at rtol 1e-6: 2e-7 relative in the losses).
         out: folder for `sweep.npz` (None: kept in memory only).
         resume: continue the sweep in `out` (same names and designs); only the designs
             not done yet are run, in chunks of `chunk`.
