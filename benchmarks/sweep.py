@@ -5,6 +5,7 @@ Not a timed test: run it by hand, e.g.
 
     .venv/bin/python benchmarks/sweep.py                  # one transient cycle a design
     .venv/bin/python benchmarks/sweep.py --periodic       # the periodic orbit a design
+    .venv/bin/python benchmarks/sweep.py --elastic both --sizes 8,32   # elastic bodies
     .venv/bin/python benchmarks/sweep.py --sizes 1,8 --json /tmp/sweep.json   # smoke run
     JAXENGINE_CPU_DEVICES=1 .venv/bin/python benchmarks/sweep.py   # one CPU device only
 
@@ -21,7 +22,8 @@ The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the
 first N of the same 256 designs make the size-N sweep. One design is `je.simulate` of the
 coupled model (default numerics) returning the total friction loss, `ok` and its steps:
-by default one cycle from rest (`cycles=1`), with --periodic the periodic steady state.
+by default one cycle from rest (`cycles=1`), with --periodic the periodic steady state;
+rigid bodies unless --elastic names the elastic crank, rod or both (the preset's).
 
 The loop is one jitted single-design function called design by design (compiled once,
 on the first design, which is not timed); its time for N designs is the time of the
@@ -106,13 +108,22 @@ def _dealt(vmapped, xs, devices, at_once):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periodic", action="store_true", help="periodic orbit per design")
+    parser.add_argument(
+        "--elastic",
+        choices=("none", "crank", "rod", "both"),
+        default="none",
+        help="elastic bodies of the E6 preset (default: the rigid coupled model)",
+    )
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)))
     parser.add_argument("--json", default=None, help="default: benchmarks/results/sweep.json")
     args = parser.parse_args()
     sizes = tuple(int(s) for s in args.sizes.split(","))
     info = machine()
     print(json.dumps(info), flush=True)
-    engine = je.presets.ricardo_e6()
+    engine = je.presets.ricardo_e6(
+        elastic_crank=args.elastic in ("crank", "both"),
+        elastic_rod=args.elastic in ("rod", "both"),
+    )
     xs = jnp.asarray(designs(engine, max(sizes)))
     run = single(engine, args.periodic)
 
@@ -184,6 +195,7 @@ def main() -> None:
         "command": " ".join(["benchmarks/sweep.py", *sys.argv[1:]]),
         "machine": info,
         "simulation": "periodic orbit" if args.periodic else "one cycle from rest (cycles=1)",
+        "elastic_bodies": args.elastic,
         "designs": {"names": NAMES, "values_SI": np.asarray(xs).tolist()},
         "loop_steps_per_design": loop_steps.tolist(),
         "loop_compile_s": loop_compile,
