@@ -149,10 +149,11 @@ def _integrate(
 
 
 @eqx.filter_jit
-def jaxengine_solve(engine, y0, rtol, span, max_steps, solver="rodas4"):
+def jaxengine_solve(engine, y0, rtol, span, max_steps, solver="rodas4", mechanism=MECHANISM):
     """(total friction, final state, accepted, rejected, ok) of one solve; rtol, span,
-    max_steps and solver are static (Python values): one compiled program per tolerance."""
-    model, layout = S.setup(engine, MECHANISM, DRIVE)
+    max_steps, solver and mechanism are static (Python values): one compiled program per
+    tolerance."""
+    model, layout = S.setup(engine, mechanism, DRIVE)
     y1, n_acc, n_rej, code = _integrate(
         engine,
         model,
@@ -457,13 +458,15 @@ def machine() -> dict:
     }
 
 
-def start_state(engine, layout, span):
+def start_state(engine, layout, span, mechanism=MECHANISM):
     """Common start state: after one transient cycle from rest, energies and time reset.
     With a span (development) the rest state itself."""
     y_rest = S.initial_state(engine, layout)
     if span is not None:
         return y_rest
-    _, y1, _, _, ok = jaxengine_solve(engine, y_rest, START_RTOL, None, LADDER_MAX_STEPS)
+    _, y1, _, _, ok = jaxengine_solve(
+        engine, y_rest, START_RTOL, None, LADDER_MAX_STEPS, mechanism=mechanism
+    )
     if not bool(ok):
         raise RuntimeError("the transient cycle to the start state failed")
     return S.reset_energies(layout, y1)

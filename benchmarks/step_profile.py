@@ -4,6 +4,7 @@ Not a timed test: run it by hand,
 
     .venv/bin/python benchmarks/step_profile.py
     .venv/bin/python benchmarks/step_profile.py --batch 256   # vmapped, ms per lane
+    .venv/bin/python benchmarks/step_profile.py --elastic both --batch 8
 
 Each piece is evaluated N times inside one compiled `fori_loop` (no dispatch overhead per
 call) at the start state of `scipy_baseline.py`, and the fastest of five runs is printed
@@ -15,7 +16,8 @@ is vmapped over B copies of the state (each moved by a relative 1e-6 k) and the 
 divided by B: the cost of a design in a vmapped sweep's step. Two laws alone at typical
 inputs follow (`law_pieces`, batched too with --batch): the ring's radial balance and
 the two-sided skirt law (value, 16 jvps, Jacobian in its 5 inputs). With --vjp, reverse
-mode's pieces instead (`vjp_pieces`).
+mode's pieces instead (`vjp_pieces`). With --elastic, the preset's elastic crank, rod or
+both (their mechanism: the modal coordinates join the state and the Jacobian's columns).
 """
 
 from __future__ import annotations
@@ -137,11 +139,21 @@ def main() -> None:
     parser.add_argument(
         "--vjp", action="store_true", help="reverse mode's pieces instead (`vjp_pieces`)"
     )
+    parser.add_argument(
+        "--elastic",
+        choices=("none", "crank", "rod", "both"),
+        default="none",
+        help="elastic bodies of the E6 preset (default: the rigid coupled model)",
+    )
     options = parser.parse_args()
     batch = options.batch
-    engine = je.presets.ricardo_e6()
-    model, layout = S.setup(engine, MECHANISM, DRIVE)
-    y0 = start_state(engine, layout, None)
+    engine = je.presets.ricardo_e6(
+        elastic_crank=options.elastic in ("crank", "both"),
+        elastic_rod=options.elastic in ("rod", "both"),
+    )
+    mechanism = S.mechanism_of(engine) if options.elastic != "none" else MECHANISM
+    model, layout = S.setup(engine, mechanism, DRIVE)
+    y0 = start_state(engine, layout, None, mechanism)
     args = (engine, model, layout)
     phi0 = float(S.cycle_start(engine)) + 1.0
     active = tuple(range(1 + layout.n_periodic))

@@ -69,10 +69,10 @@ def designs(engine: je.Engine, n: int, seed: int = 0) -> np.ndarray:
     return latin_hypercube(engine, bounds, n, seed)
 
 
-def single(engine: je.Engine, periodic: bool):
+def single(engine: je.Engine, periodic: bool, **options):
     """x (NAMES, SI) -> (total friction [J], ok, solver steps of the kept cycle: accepted
-    + rejected) of one simulation."""
-    options = {} if periodic else {"cycles": 1}
+    + rejected) of one simulation (`options`: more of `je.simulate`'s keywords)."""
+    options = options if periodic else {"cycles": 1, **options}
 
     def run(x):
         design = je.with_params(engine, **dict(zip(NAMES, x, strict=True)))

@@ -4,6 +4,7 @@ Not a timed test: run it by hand,
 
     .venv/bin/python benchmarks/sweep_profile.py            # 32 designs, one cycle each
     .venv/bin/python benchmarks/sweep_profile.py --batch 0  # one design, not vmapped
+    .venv/bin/python benchmarks/sweep_profile.py --elastic both --batch 8 --max-steps 300
 
 Runs `sweep.py`'s vmapped program (the first --batch designs of its Latin hypercube,
 one coupled cycle from rest a design) once under `jax.profiler`, with XLA's optimised
@@ -15,6 +16,9 @@ loop outside the step). While loops and calls are not counted themselves (their 
 kernels are). The profiler keeps only the first part of a long run's kernels (~150 steps
 here), which is why the shares, not the totals, are what to read; profiling also slows
 every kernel by a fixed cost, so small kernels weigh more than they do in a plain run.
+With elastic bodies (`--elastic`) the trace of a whole cycle outgrows 20 GiB of memory:
+`--max-steps 300` stops each run there (a failed run, but its kernels' shares are those of
+its steps).
 """
 
 from __future__ import annotations
@@ -106,10 +110,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=32, help="designs (0: one, not vmapped)")
     parser.add_argument("--top", type=int, default=15, help="kernels listed by time")
+    parser.add_argument(
+        "--elastic",
+        choices=("none", "crank", "rod", "both"),
+        default="none",
+        help="elastic bodies of the E6 preset (default: the rigid coupled model)",
+    )
+    parser.add_argument(
+        "--max-steps", type=int, default=20_000, help="solver steps a run may take (simulate's)"
+    )
     options = parser.parse_args()
-    engine = je.presets.ricardo_e6()
+    engine = je.presets.ricardo_e6(
+        elastic_crank=options.elastic in ("crank", "both"),
+        elastic_rod=options.elastic in ("rod", "both"),
+    )
     xs = jnp.asarray(designs(engine, max(options.batch, 1)))
-    run = single(engine, periodic=False)
+    run = single(engine, periodic=False, max_steps=options.max_steps)
     program = jax.jit(jax.vmap(run)) if options.batch else jax.jit(run)
     x = xs if options.batch else xs[0]
     jax.block_until_ready(program(x))  # compile
@@ -117,7 +133,8 @@ def main() -> None:
     jax.block_until_ready(program(x))
     jax.profiler.stop_trace()
     names, shapes = instructions(f"{WORK}/hlo")
-    trace = sorted(glob.glob(f"{WORK}/trace/**/*.trace.json.gz", recursive=True))[-1]
+    traces = glob.glob(f"{WORK}/trace/**/*trace.json.gz", recursive=True)  # perfetto_trace...
+    trace = sorted(traces)[-1]
     events = json.load(gzip.open(trace))["traceEvents"]
     by_part, by_kernel, calls = collections.Counter(), collections.Counter(), collections.Counter()
     for e in events:

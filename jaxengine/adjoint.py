@@ -45,7 +45,7 @@ import jax.numpy as jnp
 
 from . import rosw
 from ._diffrax import diffeqsolve
-from .rodas import iteration_matrix_lu, linearise, lu_solve
+from .rodas import iteration_matrix_lu, leading_size, linearise, lu_solve
 
 CHUNK = 128
 
@@ -54,7 +54,7 @@ def _step(field, args, active, t0, y0, h):
     """One ROS34PW2 step's stage points z (s, n), their times (s,), M^-1 and the field's
     Jacobians df/dy at the stage points (s, n, n)."""
     f0, jac, f_t = linearise(lambda t, y: field(t, y, args), t0, y0, active)
-    lu = iteration_matrix_lu(h * rosw.GAMMA, jac)
+    lu = iteration_matrix_lu(h * rosw.GAMMA, jac, leading_size(active, y0.size))
     us = rosw.stages(lambda t, y: field(t, y, args), t0, y0, h, f0, jac, f_t, lu=lu)
     zs = y0 + jnp.asarray(rosw.STAGE_ARGUMENT) @ us
     ts = t0 + jnp.asarray(rosw.NODES) * h

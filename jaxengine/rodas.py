@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import diffrax
 import equinox as eqx
@@ -159,23 +159,45 @@ def _jitted_step(step, solver, narrowed_when_traced, *step_args):
     return step(solver, *step_args)
 
 
-def iteration_matrix_lu(hg, jac) -> linalg.LUFactors:
-    """LU factors of I - hg J with partial pivoting (`linalg.lu_factor`: LAPACK for one
-    system, XLA loops under vmap)."""
-    return linalg.lu_factor(jnp.eye(jac.shape[0], dtype=jac.dtype) - hg * jac)
+class IterationFactors(NamedTuple):
+    """I - hg J for a Jacobian J whose columns past the leading k are zero (the energy
+    accumulators': nothing depends on them): the matrix is block lower triangular,
+    [[I - hg J_aa, 0], [-hg J_ea, I]], so only its leading k x k block is factored."""
+
+    leading: linalg.LUFactors  # of I - hg J[:k, :k]
+    coupling: jax.Array  # hg J[k:, :k], (n - k, k)
 
 
-def lu_solve(factors: linalg.LUFactors, b):
-    """x with A x = b (b: (n,) or (n, k)) from `iteration_matrix_lu`'s factors of A.
+def leading_size(active: tuple[int, ...] | None, n: int) -> int:
+    """k where a Jacobian's computed columns `active` are 0..k-1 (`linearise`), else n."""
+    if active is None or tuple(active) != tuple(range(len(active))):
+        return n
+    return len(active)
+
+
+def iteration_matrix_lu(hg, jac, leading: int | None = None) -> IterationFactors:
+    """Factors of I - hg J with partial pivoting (`linalg.lu_factor`: LAPACK for one
+    system, XLA loops under vmap) of its leading `leading` x `leading` block (static;
+    None: all of it); J's columns past it must be zero (`leading_size`)."""
+    k = jac.shape[0] if leading is None else leading
+    block = jnp.eye(k, dtype=jac.dtype) - hg * jac[:k, :k]
+    return IterationFactors(linalg.lu_factor(block), hg * jac[k:, :k])
+
+
+def lu_solve(factors: IterationFactors, b):
+    """x with A x = b (b: (n,) or (n, m)) from `iteration_matrix_lu`'s factors of A:
+    x_a = (I - hg J_aa)^-1 b_a, x_e = b_e + hg J_ea x_a.
 
     Not `jax.scipy.linalg.lu_solve`: that turns the pivots into the permutation at every
     call (a loop of n steps, which a vmapped sweep runs at each of a step's solves); the
     permutation here comes once with the factorisation (`linalg.lu_solve`)."""
-    return linalg.lu_solve(factors, b)
+    k = factors.coupling.shape[1]
+    x_leading = linalg.lu_solve(factors.leading, b[:k])
+    return jnp.concatenate([x_leading, b[k:] + factors.coupling @ x_leading])
 
 
 def rosenbrock_stages(
-    field, t0, y0, h, f0, jac, f_t, gamma, argument, coupling, nodes, d_ft, lu=None
+    field, t0, y0, h, f0, jac, f_t, gamma, argument, coupling, nodes, d_ft, lu=None, leading=None
 ):
     """The stages of one Rosenbrock(-W) step in Hairer & Wanner's transformed variables
     (Solving ODEs II, Sec. IV.7, eq. 7.25), for i = 1..s:
@@ -188,9 +210,10 @@ def rosenbrock_stages(
     Returns k, (s, n). The equations are multiplied through by h gamma so that nothing
     divides by h: a zero-length step (what a finished member of a vmapped batch takes)
     gives k = 0, y1 = y0 and finite derivatives, not inf/NaN that would leak into the
-    batch's cotangents. lu: `iteration_matrix_lu(h gamma, jac)` where the caller has it."""
+    batch's cotangents. lu: `iteration_matrix_lu(h gamma, jac, leading)` where the caller
+    has it; leading: `leading_size` of the Jacobian's columns."""
     hg = h * gamma
-    lu = iteration_matrix_lu(hg, jac) if lu is None else lu
+    lu = iteration_matrix_lu(hg, jac, leading) if lu is None else lu
     argument, coupling = jnp.asarray(argument), jnp.asarray(coupling)
     nodes, d = jnp.asarray(nodes), jnp.asarray(d_ft)
 
@@ -266,7 +289,19 @@ class Rodas4(diffrax.AbstractAdaptiveSolver):
 
         f0, jac, f_t = linearise(field, t0, y0, self.active)
         ks = rosenbrock_stages(
-            field, t0, y0, t1 - t0, f0, jac, f_t, GAMMA, _STAGE_ARGUMENT, _COUPLING, C_NODES, D_FT
+            field,
+            t0,
+            y0,
+            t1 - t0,
+            f0,
+            jac,
+            f_t,
+            GAMMA,
+            _STAGE_ARGUMENT,
+            _COUPLING,
+            C_NODES,
+            D_FT,
+            leading=leading_size(self.active, y0.size),
         )
         y1 = y0 + _STAGE_ARGUMENT[5] @ ks + ks[5]
         q = _DENSE @ ks

@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .rodas import linearise, rosenbrock_stages, traced_once
+from .rodas import leading_size, linearise, rosenbrock_stages, traced_once
 
 GAMMA = 0.435866521508459
 # The published tableau (Rang & Angermann 2005; also PETSc's TSROSWRA34PW2), k variables.
@@ -85,11 +85,24 @@ ERROR = (_B - _B_EMBEDDED) @ _G_INV  # y1 - y1^ = ERROR @ u
 DENSE = _DENSE_K.T @ _G_INV  # (3, 4): y(theta) = y0 + sum_m theta^(m+1) DENSE[m] @ u
 
 
-def stages(field, t0, y0, h, f0, jac, f_t, lu=None):
+def stages(field, t0, y0, h, f0, jac, f_t, lu=None, leading=None):
     """ROS34PW2's stages u (4, n) of one step with the matrix W = jac
     (`rodas.rosenbrock_stages` with this method's tables)."""
     return rosenbrock_stages(
-        field, t0, y0, h, f0, jac, f_t, GAMMA, STAGE_ARGUMENT, COUPLING, NODES, D_FT, lu=lu
+        field,
+        t0,
+        y0,
+        h,
+        f0,
+        jac,
+        f_t,
+        GAMMA,
+        STAGE_ARGUMENT,
+        COUPLING,
+        NODES,
+        D_FT,
+        lu=lu,
+        leading=leading,
     )
 
 
@@ -179,7 +192,9 @@ class Ros34PW2(diffrax.AbstractAdaptiveSolver):
             )
             new_state = (jac, f_t, jnp.where(refresh, 1, age + 1).astype(jnp.int32))
 
-        us = stages(field, t0, y0, t1 - t0, f0, jac, f_t)
+        us = stages(
+            field, t0, y0, t1 - t0, f0, jac, f_t, leading=leading_size(self.active, y0.size)
+        )
         y1 = y0 + jnp.asarray(SOLUTION) @ us
         y_error = jnp.asarray(ERROR) @ us
         dense_info = dict(y0=y0, q=jnp.asarray(DENSE) @ us)

@@ -51,7 +51,7 @@ from jax.extend import core as jcore
 from . import rosw
 from ._diffrax import diffeqsolve
 from .narrow import narrowed
-from .rodas import linearise_along, traced_once
+from .rodas import leading_size, linearise_along, traced_once
 
 
 class SensitivityInterpolation(diffrax.AbstractLocalInterpolation):
@@ -137,9 +137,11 @@ class Ros34PW2Sensitivity(diffrax.AbstractAdaptiveSolver):
             along=(s, live_tangents),
         )
 
+        k = leading_size(self.active, y.size)
+
         def stages(y, live_values, f0):
             a = with_live(live_values)
-            return rosw.stages(lambda t, z: field(t, z, a), t0, y, h, f0, jac, f_t)
+            return rosw.stages(lambda t, z: field(t, z, a), t0, y, h, f0, jac, f_t, leading=k)
 
         def along(ds, da, df0):
             return jax.jvp(stages, (y, live_values, f0), (ds, da, df0))

@@ -207,3 +207,42 @@ def test_a_solve_traces_the_step_once(solver):
     y1 = jax.jit(lambda y0: _solve(counted, y0, 1.0, rtol=1e-6, solver=solver).ys[-1])(Y0)
     assert len(traces) == 3
     np.testing.assert_allclose(np.asarray(y1), _riccati_exact(1.0), rtol=1e-5)
+
+
+def test_leading_block_factors_solve_the_whole_iteration_matrix():
+    """I - hg J with J's trailing columns zero (the energy accumulators'): the factors of
+    its leading block and the coupling rows solve the whole system, as a dense solve does,
+    for one and several right-hand sides, under vmap (the XLA-loop factorisation), and
+    their derivative in hg matches central differences."""
+    rng = np.random.default_rng(3)
+    n, k = 7, 5
+    jac = np.zeros((n, n))
+    jac[:, :k] = rng.standard_normal((n, k))
+    jac = jnp.asarray(jac)
+    b = jnp.asarray(rng.standard_normal((n, 3)))
+    assert rodas.leading_size(tuple(range(k)), n) == k
+    assert rodas.leading_size((0, 2, 3), n) == n  # not a leading block: the whole matrix
+    assert rodas.leading_size(None, n) == n
+
+    def blocked(hg, b):
+        return rodas.lu_solve(rodas.iteration_matrix_lu(hg, jac, k), b)
+
+    def dense(hg, b):
+        return jnp.linalg.solve(jnp.eye(n) - hg * jac, b)
+
+    np.testing.assert_allclose(blocked(0.3, b), dense(0.3, b), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(blocked(0.3, b[:, 0]), dense(0.3, b[:, 0]), rtol=1e-12, atol=1e-12)
+    hgs = jnp.array([0.1, 0.3, 0.7])
+    np.testing.assert_allclose(
+        jax.vmap(blocked, in_axes=(0, None))(hgs, b[:, 0]),
+        jax.vmap(dense, in_axes=(0, None))(hgs, b[:, 0]),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+
+    def loss(hg):
+        return jnp.sum(blocked(hg, b) ** 2)
+
+    step = 1e-6
+    central = (loss(0.3 + step) - loss(0.3 - step)) / (2 * step)
+    np.testing.assert_allclose(jax.grad(loss)(0.3), central, rtol=1e-7)
