@@ -8,6 +8,7 @@ Not a timed test: run it by hand, e.g.
     .venv/bin/python benchmarks/sweep.py --elastic both --sizes 8,32   # elastic bodies
     .venv/bin/python benchmarks/sweep.py --sizes 1,8 --json /tmp/sweep.json   # smoke run
     JAXENGINE_CPU_DEVICES=1 .venv/bin/python benchmarks/sweep.py   # one CPU device only
+    .venv/bin/python benchmarks/sweep.py --sizes 256 --interleaved 4   # paired rounds
 
 With more than one device (jaxengine's default on a CPU host: one CPU device per core,
 `JAXENGINE_CPU_DEVICES`; README) each size is also run dealt out: the N designs split
@@ -33,6 +34,12 @@ largest relative difference of the losses is printed and recorded. So are the lo
 solver steps per design (accepted + rejected) and, per size, their max / mean: a vmapped
 while loop steps every lane until the last is done, so a fraction 1 - mean / max of the
 batch's lane-steps goes to lanes already finished.
+
+With --interleaved R the largest size is then timed again in R rounds that alternate the
+two paths (the loop over the round's 1/R of the designs, the batch of all of them), so
+that a host whose speed drifts over minutes (this project's 2-core hosts: the loop's
+throughput moved 25 % between runs) slows both alike; the ratio of the summed
+throughputs is recorded under "interleaved".
 
 Prints a table and writes it with the machine to benchmarks/results/sweep.json (default).
 """
@@ -105,6 +112,47 @@ def _dealt(vmapped, xs, devices, at_once):
     )
 
 
+def _interleaved(looped, vmapped, xs, devices, rounds) -> dict:
+    """The loop and the batched sweep timed in alternation, so that both see the same
+    host: R rounds, each the loop over the round's 1/R of the designs, then the batch of
+    all of them (dealt over the devices when there are several, as `optim.sweep` does).
+    The ratio of the rounds' summed throughputs is the one to read on a drifting host."""
+    n = xs.shape[0]
+    batch = np.asarray(xs)
+    if len(devices) > 1:
+        block = np.array_split(batch, len(devices))[0]
+        at_once = runs_side_by_side(vmapped, (block,), devices)
+
+        def batched():
+            return _dealt(vmapped, batch, devices, at_once)
+    else:
+
+        def batched():
+            return jax.block_until_ready(vmapped(xs))
+
+    loop_s, batch_s = [], []
+    print(f"interleaved, N = {n}: round, loop designs/s, batch designs/s, ratio", flush=True)
+    for r, part in enumerate(np.array_split(batch, rounds)):
+        t0 = time.perf_counter()
+        for x in part:
+            jax.block_until_ready(looped(jnp.asarray(x)))
+        loop_s.append(time.perf_counter() - t0)
+        _, wall = _timed(batched)
+        batch_s.append(wall)
+        loop_rate, batch_rate = len(part) / loop_s[-1], n / wall
+        print(f"  {r:>3} {loop_rate:>8.3f} {batch_rate:>8.3f} {batch_rate / loop_rate:>6.2f}")
+    ratio = (rounds * n / sum(batch_s)) / (n / sum(loop_s))
+    print(f"  all {n / sum(loop_s):>8.3f} {rounds * n / sum(batch_s):>8.3f} {ratio:>6.2f}")
+    return {
+        "N": n,
+        "rounds": rounds,
+        "batch": "dealt" if len(devices) > 1 else "vmap",
+        "loop_s": loop_s,
+        "batch_s": batch_s,
+        "batch_over_loop_throughput": ratio,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periodic", action="store_true", help="periodic orbit per design")
@@ -116,6 +164,14 @@ def main() -> None:
     )
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)))
     parser.add_argument("--json", default=None, help="default: benchmarks/results/sweep.json")
+    parser.add_argument(
+        "--interleaved",
+        type=int,
+        default=0,
+        metavar="R",
+        help="then R rounds at the largest size, each the loop over 1/R of its designs and"
+        " the batched sweep (dealt over the devices, or vmap on one) of all of them",
+    )
     args = parser.parse_args()
     sizes = tuple(int(s) for s in args.sizes.split(","))
     info = machine()
@@ -190,6 +246,9 @@ def main() -> None:
             f" {row['failed_vmap']:>6} {row['steps_max'] / row['steps_mean']:>14.3f}" + dealt,
             flush=True,
         )
+    interleaved = (
+        _interleaved(looped, vmapped, xs, devices, args.interleaved) if args.interleaved else None
+    )
     info["load_average_at_end"] = os.getloadavg()
     out = {
         "command": " ".join(["benchmarks/sweep.py", *sys.argv[1:]]),
@@ -201,6 +260,7 @@ def main() -> None:
         "loop_compile_s": loop_compile,
         "peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "rows": rows,
+        "interleaved": interleaved,
     }
     path = args.json or os.path.join(
         os.path.dirname(os.path.abspath(__file__)), "results", "sweep.json"
