@@ -29,8 +29,8 @@ import diffrax
 import jax
 import jax.numpy as jnp
 from scipy_baseline import DRIVE, MECHANISM, S, start_state
+from sweep import add_elastic_argument, e6_preset
 
-import jaxengine as je
 from jaxengine import tribology
 from jaxengine.model import _skirt_both_sides as skirt_both_sides
 from jaxengine.model import _viscosity as lubricant_viscosity
@@ -139,18 +139,10 @@ def main() -> None:
     parser.add_argument(
         "--vjp", action="store_true", help="reverse mode's pieces instead (`vjp_pieces`)"
     )
-    parser.add_argument(
-        "--elastic",
-        choices=("none", "crank", "rod", "both"),
-        default="none",
-        help="elastic bodies of the E6 preset (default: the rigid coupled model)",
-    )
+    add_elastic_argument(parser)
     options = parser.parse_args()
     batch = options.batch
-    engine = je.presets.ricardo_e6(
-        elastic_crank=options.elastic in ("crank", "both"),
-        elastic_rod=options.elastic in ("rod", "both"),
-    )
+    engine = e6_preset(options.elastic)
     mechanism = S.mechanism_of(engine) if options.elastic != "none" else MECHANISM
     model, layout = S.setup(engine, mechanism, DRIVE)
     y0 = start_state(engine, layout, None, mechanism)

@@ -112,6 +112,23 @@ def _dealt(vmapped, xs, devices, at_once):
     )
 
 
+def add_elastic_argument(parser: argparse.ArgumentParser) -> None:
+    """--elastic {none, crank, rod, both}: which of the E6 preset's bodies are elastic."""
+    parser.add_argument(
+        "--elastic",
+        choices=("none", "crank", "rod", "both"),
+        default="none",
+        help="elastic bodies of the E6 preset (default: the rigid coupled model)",
+    )
+
+
+def e6_preset(elastic: str) -> je.Engine:
+    """The E6 preset with the bodies `--elastic` names elastic."""
+    return je.presets.ricardo_e6(
+        elastic_crank=elastic in ("crank", "both"), elastic_rod=elastic in ("rod", "both")
+    )
+
+
 def _interleaved(looped, vmapped, xs, devices, rounds) -> dict:
     """The loop and the batched sweep timed in alternation, so that both see the same
     host: R rounds, each the loop over the round's 1/R of the designs, then the batch of
@@ -156,12 +173,7 @@ def _interleaved(looped, vmapped, xs, devices, rounds) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--periodic", action="store_true", help="periodic orbit per design")
-    parser.add_argument(
-        "--elastic",
-        choices=("none", "crank", "rod", "both"),
-        default="none",
-        help="elastic bodies of the E6 preset (default: the rigid coupled model)",
-    )
+    add_elastic_argument(parser)
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)))
     parser.add_argument("--json", default=None, help="default: benchmarks/results/sweep.json")
     parser.add_argument(
@@ -176,10 +188,7 @@ def main() -> None:
     sizes = tuple(int(s) for s in args.sizes.split(","))
     info = machine()
     print(json.dumps(info), flush=True)
-    engine = je.presets.ricardo_e6(
-        elastic_crank=args.elastic in ("crank", "both"),
-        elastic_rod=args.elastic in ("rod", "both"),
-    )
+    engine = e6_preset(args.elastic)
     xs = jnp.asarray(designs(engine, max(sizes)))
     run = single(engine, args.periodic)
 

@@ -42,10 +42,8 @@ os.environ["XLA_FLAGS"] = (
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-import jaxengine as je  # noqa: E402
-
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from sweep import designs, single  # noqa: E402
+from sweep import add_elastic_argument, designs, e6_preset, single  # noqa: E402
 
 
 def part(op_name: str) -> str:
@@ -110,20 +108,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=32, help="designs (0: one, not vmapped)")
     parser.add_argument("--top", type=int, default=15, help="kernels listed by time")
-    parser.add_argument(
-        "--elastic",
-        choices=("none", "crank", "rod", "both"),
-        default="none",
-        help="elastic bodies of the E6 preset (default: the rigid coupled model)",
-    )
+    add_elastic_argument(parser)
     parser.add_argument(
         "--max-steps", type=int, default=20_000, help="solver steps a run may take (simulate's)"
     )
     options = parser.parse_args()
-    engine = je.presets.ricardo_e6(
-        elastic_crank=options.elastic in ("crank", "both"),
-        elastic_rod=options.elastic in ("rod", "both"),
-    )
+    engine = e6_preset(options.elastic)
     xs = jnp.asarray(designs(engine, max(options.batch, 1)))
     run = single(engine, periodic=False, max_steps=options.max_steps)
     program = jax.jit(jax.vmap(run)) if options.batch else jax.jit(run)
