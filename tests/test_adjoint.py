@@ -94,11 +94,14 @@ def test_discrete_adjoint_is_rejected_for_other_solvers():
         je.simulate(engine, cycles=1, solver="ros34pw2", adjoint="backsolve")
 
 
+@pytest.mark.slow
 def test_two_transient_cycles_by_discrete_adjoint(engine, foundation):
     """jax.grad of the mean speed of the second transient cycle of the foundation model:
     the adjoint runs back through both cycles (their link is `reset_energies`). Against
     the checkpointed reverse pass at rtol 1e-8 (their steps differ: the discrete
-    adjoint's solve counts the crank angle from the cycle's start)."""
+    adjoint's solve counts the crank angle from the cycle's start). Slow: ~56 s on two
+    cores, the longest of README's test command before; one cycle's adjoint against
+    reverse mode and central differences stays in it (above)."""
     settings = {**foundation, "rtol": 1e-8, "atol": 1e-8, "cycles": 2, "solver": "ros34pw2"}
 
     def mean_speed(x, how):
