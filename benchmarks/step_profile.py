@@ -28,7 +28,7 @@ import time
 import diffrax
 import jax
 import jax.numpy as jnp
-from scipy_baseline import DRIVE, MECHANISM, S, start_state
+from scipy_baseline import DRIVE, S, start_state
 from sweep import add_elastic_argument, e6_preset
 
 from jaxengine import tribology
@@ -143,7 +143,7 @@ def main() -> None:
     options = parser.parse_args()
     batch = options.batch
     engine = e6_preset(options.elastic)
-    mechanism = S.mechanism_of(engine) if options.elastic != "none" else MECHANISM
+    mechanism = S.mechanism_of(engine)  # the rigid preset's is scipy_baseline.MECHANISM
     model, layout = S.setup(engine, mechanism, DRIVE)
     y0 = start_state(engine, layout, None, mechanism)
     args = (engine, model, layout)

@@ -129,6 +129,12 @@ def e6_preset(elastic: str) -> je.Engine:
     )
 
 
+def _side_by_side(vmapped, xs, devices) -> bool:
+    """Whether `_dealt` may dispatch the blocks of xs to the devices all at once
+    (`optim.sweep.runs_side_by_side` on the first block)."""
+    return runs_side_by_side(vmapped, (np.array_split(np.asarray(xs), len(devices))[0],), devices)
+
+
 def _interleaved(looped, vmapped, xs, devices, rounds) -> dict:
     """The loop and the batched sweep timed in alternation, so that both see the same
     host: R rounds, each the loop over the round's 1/R of the designs, then the batch of
@@ -137,8 +143,7 @@ def _interleaved(looped, vmapped, xs, devices, rounds) -> dict:
     n = xs.shape[0]
     batch = np.asarray(xs)
     if len(devices) > 1:
-        block = np.array_split(batch, len(devices))[0]
-        at_once = runs_side_by_side(vmapped, (block,), devices)
+        at_once = _side_by_side(vmapped, batch, devices)
 
         def batched():
             return _dealt(vmapped, batch, devices, at_once)
@@ -234,8 +239,7 @@ def main() -> None:
         }
         dealt = ""
         if len(devices) > 1 and n >= len(devices):
-            block = np.array_split(np.asarray(xs[:n]), len(devices))[0]
-            at_once = runs_side_by_side(vmapped, (block,), devices)
+            at_once = _side_by_side(vmapped, xs[:n], devices)
             _timed(_dealt, vmapped, xs[:n], devices, at_once)  # compiles the block size
             (d_losses, d_oks), d_wall = _timed(_dealt, vmapped, xs[:n], devices, at_once)
             d_diff = np.max(np.abs(d_losses - loop_losses[:n]) / np.abs(loop_losses[:n]))
