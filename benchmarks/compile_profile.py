@@ -30,9 +30,9 @@ import jax.numpy as jnp
 from cycle import ELASTIC, MODELS, engine_for
 
 import jaxengine as je
-from jaxengine.rodas import linearise
+from jaxengine.numerics.solvers.rosenbrock import linearise
 
-S = importlib.import_module("jaxengine.simulate")  # the module (je.simulate is the function)
+S = importlib.import_module("jaxengine.numerics.cycle")
 EVENTS = {
     "/jax/core/compile/jaxpr_trace_duration": "tracing",
     "/jax/core/compile/jaxpr_to_mlir_module_duration": "lowering",

@@ -36,8 +36,8 @@ import equinox as eqx
 import jax
 
 import jaxengine as je
-from jaxengine._cache import enable_compilation_cache
-from jaxengine.simulate import SOLVERS, TANGENT_PASSES
+from jaxengine.cache import enable_compilation_cache
+from jaxengine.numerics.cycle import SOLVERS, TANGENT_PASSES
 
 _COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 MODELS = {

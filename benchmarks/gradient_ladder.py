@@ -51,7 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxengine as je
-from jaxengine._cache import enable_compilation_cache
+from jaxengine.cache import enable_compilation_cache
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import scipy_baseline as B  # noqa: E402  (the shared cycle, start state and SciPy solve)

@@ -1,5 +1,5 @@
 """Benchmark: the transient cycle's design gradient by reverse mode, by forward mode
-through diffrax, and by the forward sensitivities of `jaxengine.sensitivity`.
+through diffrax, and by the forward sensitivities of `jaxengine.numerics.sensitivity`.
 
 Not a timed test: run it by hand,
 
@@ -48,8 +48,8 @@ from scipy_baseline import (
 )
 
 import jaxengine as je
-from jaxengine.periodic import TANGENT_WEIGHT
-from jaxengine.sensitivity import solve_with_sensitivities
+from jaxengine.numerics.periodic import TANGENT_WEIGHT
+from jaxengine.numerics.sensitivity import solve_with_sensitivities
 
 REPEATS = 3
 MAX_STEPS = 20_000

@@ -23,8 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxengine as je
-import jaxengine.rosw
-from jaxengine import rodas
+import jaxengine.numerics.solvers.ros34pw2
+from jaxengine.numerics.solvers import rosenbrock as rodas
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import scipy_baseline as B  # noqa: E402
@@ -61,7 +61,7 @@ def main() -> None:
         return stages(checked(field), t0, y0, *rest)
 
     rodas.rosenbrock_stages = patched
-    jaxengine.rosw.rosenbrock_stages = patched
+    jaxengine.numerics.solvers.ros34pw2.rosenbrock_stages = patched
     engine = je.presets.ricardo_e6()
     model, layout = B.S.setup(engine, B.MECHANISM, B.DRIVE)
     y0 = B.start_state(engine, layout, None)

@@ -61,10 +61,10 @@ import scipy
 from scipy.integrate import solve_ivp
 
 import jaxengine as je
-from jaxengine._cache import enable_compilation_cache
-from jaxengine.dynamics import Mechanism
+from jaxengine.cache import enable_compilation_cache
+from jaxengine.physics.multibody import Mechanism
 
-S = importlib.import_module("jaxengine.simulate")  # the module (`je.simulate` is the function)
+S = importlib.import_module("jaxengine.numerics.cycle")
 
 MECHANISM = Mechanism(secondary_motion=True, journal_motion=True, conjunctions=True)
 DRIVE = "dynamometer"

@@ -27,9 +27,8 @@ import numpy as np
 import scipy_baseline as B
 
 import jaxengine as je
-from jaxengine import model as model_lib
-from jaxengine import tribology
-from jaxengine.model import _viscosity as lubricant_viscosity
+from jaxengine.physics import forces, tribology
+from jaxengine.physics.forces import _viscosity as lubricant_viscosity
 
 COUNTS = (16, 32, 64, 128)
 LIMIT_COUNTS = (4096, 8192)
@@ -68,7 +67,7 @@ def law_on_states(engine, states, side, n) -> tuple[np.ndarray, np.ndarray]:
 def law_table(engine, states) -> list[dict]:
     rows = []
     speed = states["piston_velocity"]
-    for side, name in zip(model_lib.SKIRT_SIDES, ("thrust", "antithrust"), strict=True):
+    for side, name in zip(forces.SKIRT_SIDES, ("thrust", "antithrust"), strict=True):
         coarse_limit, fine_limit = (law_on_states(engine, states, side, n) for n in LIMIT_COUNTS)
         friction_ref = 2.0 * fine_limit[0] - coarse_limit[0]
         force_ref = 2.0 * fine_limit[1] - coarse_limit[1]
@@ -103,11 +102,11 @@ def cycle_table(engine) -> list[dict]:
     (the module constant is read at trace time; caches are cleared between counts)."""
     _, layout = B.S.setup(engine, B.MECHANISM, B.DRIVE)
     y0 = B.start_state(engine, layout, None)
-    kept = model_lib.SKIRT_GRID
+    kept = forces.SKIRT_GRID
     rows = []
     try:
         for n in COUNTS:
-            model_lib.SKIRT_GRID = n
+            forces.SKIRT_GRID = n
             jax.clear_caches()
             loss, _, n_acc, n_rej, ok = B.jaxengine_solve(
                 engine, y0, CYCLE_RTOL, None, B.REFERENCE_MAX_STEPS
@@ -117,7 +116,7 @@ def cycle_table(engine) -> list[dict]:
             )
             print(f"  {n:>5}  {float(loss):.7f} J  ok {bool(ok)}", flush=True)
     finally:
-        model_lib.SKIRT_GRID = kept
+        forces.SKIRT_GRID = kept
         jax.clear_caches()
     return rows
 

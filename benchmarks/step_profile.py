@@ -31,11 +31,12 @@ import jax.numpy as jnp
 from scipy_baseline import DRIVE, S, start_state
 from sweep import add_elastic_argument, e6_preset
 
-from jaxengine import tribology
-from jaxengine.model import _skirt_both_sides as skirt_both_sides
-from jaxengine.model import _viscosity as lubricant_viscosity
-from jaxengine.rodas import linearise
-from jaxengine.rosw import Ros34PW2
+from jaxengine.numerics.solvers.ros34pw2 import Ros34PW2
+from jaxengine.numerics.solvers.rosenbrock import linearise
+from jaxengine.physics import tribology
+from jaxengine.physics.forces import _skirt_both_sides as skirt_both_sides
+from jaxengine.physics.forces import _viscosity as lubricant_viscosity
+from jaxengine.simulate import mechanism_of
 
 N = 200
 
@@ -143,7 +144,7 @@ def main() -> None:
     options = parser.parse_args()
     batch = options.batch
     engine = e6_preset(options.elastic)
-    mechanism = S.mechanism_of(engine)  # the rigid preset's is scipy_baseline.MECHANISM
+    mechanism = mechanism_of(engine)  # the rigid preset's is scipy_baseline.MECHANISM
     model, layout = S.setup(engine, mechanism, DRIVE)
     y0 = start_state(engine, layout, None, mechanism)
     args = (engine, model, layout)

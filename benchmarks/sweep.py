@@ -17,7 +17,7 @@ dispatched as `optim.sweep` does with whole chunks: all before any is awaited, s
 devices run at once, except on CPU devices for a program that makes batched LAPACK calls
 (then one after the other: two batched LAPACK calls at once deadlock XLA's pool of one
 worker per core; `optim.sweep`'s docstring). The rigid model's programs make none
-(`jaxengine.linalg`).
+(`jaxengine.numerics.linalg`).
 
 The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the

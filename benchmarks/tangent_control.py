@@ -37,8 +37,8 @@ from cycle import GRADIENT_PARAMS, MODELS, _timed, engine_for
 from scipy_baseline import machine
 
 import jaxengine as je
-from jaxengine import periodic
-from jaxengine.simulate import SOLVERS, TANGENT_PASSES
+from jaxengine.numerics import periodic
+from jaxengine.numerics.cycle import SOLVERS, TANGENT_PASSES
 
 SCAN_POINTS = (
     "1200/40,1200/40.0001,1200/40.001,1200/40.01,1200/39.999,"

@@ -16,7 +16,7 @@ import argparse
 import numpy as np
 
 import jaxengine as je
-from jaxengine.results import energy_balance_residual
+from jaxengine.result import energy_balance_residual
 
 COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 

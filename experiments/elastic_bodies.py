@@ -26,7 +26,7 @@ import numpy as np
 
 import jaxengine as je
 from jaxengine import plotting
-from jaxengine.results import energy_balance_residual, engine_order_spectrum
+from jaxengine.result import energy_balance_residual, engine_order_spectrum
 from optim.records import write_json
 
 STIFF = 1e6

@@ -24,7 +24,7 @@ import jax  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-import jaxengine.elastic as el  # noqa: E402
+import jaxengine.physics.elastic as el  # noqa: E402
 
 RESULTS = pathlib.Path(__file__).parent / "results"
 

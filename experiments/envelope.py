@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxengine as je
-from jaxengine import gas
+from jaxengine.physics import gas
 
 RPM = 2 * np.pi / 60
 FACTORS = ("speed", "load_torque", "crank_offset", "skirt", "bearing", "ring")

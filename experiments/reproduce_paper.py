@@ -36,8 +36,8 @@ from scipy.signal import find_peaks  # noqa: E402
 
 import jaxengine as je  # noqa: E402
 from jaxengine import plotting  # noqa: E402
-from jaxengine.kinematics import displacement_volume  # noqa: E402
-from jaxengine.tribology.ring import ring_back_pressure  # noqa: E402
+from jaxengine.physics.kinematics import displacement_volume  # noqa: E402
+from jaxengine.physics.tribology.ring import ring_back_pressure  # noqa: E402
 
 CONJUNCTIONS = ("ring", "skirt_thrust", "skirt_antithrust", "bearing1", "bearing2", "bearing3")
 DEAD_CENTRES = (-360.0, -180.0, 0.0, 180.0)  # 360 is -360 of the next cycle
@@ -796,7 +796,7 @@ def report(base, offset, elastic, engine, design, links, found, meta) -> str:
         f"`je.with_params(engine, crank_offset={meta['offset_mm'] * 1e-3:g})` "
         f"({meta['offset_mm']:g} mm toward the thrust side). Elastic model (Figs 8 and 10): "
         "`je.presets.ricardo_e6(elastic_crank=True, elastic_rod=True)` (Craig-Bampton crank "
-        "and rod of `jaxengine.elastic`, as the paper's flexible crankshaft); the other "
+        "and rod of `jaxengine.physics.elastic`, as the paper's flexible crankshaft); the other "
         "figures use the rigid bodies.",
         f"- runs: in line: mean speed {np.mean(c['speed']) / _RPM:.1f} rpm, brake torque "
         f"{L['load_work'] / (4 * np.pi):.2f} N m, kinetic-energy change over the kept cycle "
@@ -892,7 +892,7 @@ def report(base, offset, elastic, engine, design, links, found, meta) -> str:
         "- Figs 1-6 and 14 are diagrams of the model, and Fig 4's edge pressures are drawn by "
         "`experiments/tribology_laws.py`.",
         "- The paper's crankshaft FE model (136 DOF) is not given; ours is the beam model of "
-        "`jaxengine.elastic.components` with assumed (A) dimensions, reduced to 6 "
+        "`jaxengine.physics.elastic.components` with assumed (A) dimensions, reduced to 6 "
         "Craig-Bampton modes (and the rod to stretch + 2 bending modes), so the nodding "
         "amplitudes above the third order are ours, not the paper's.",
         "",

@@ -16,21 +16,21 @@ import jax.numpy as jnp  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxengine import presets  # noqa: E402
-from jaxengine.tribology.contact import (  # noqa: E402
+from jaxengine.design import presets  # noqa: E402
+from jaxengine.physics.tribology.contact import (
     asperity_area,
     asperity_load,
     conjunction_friction,
     greenwood_tripp_F,
 )
-from jaxengine.tribology.skirt import skirt_pressure, smooth_positive  # noqa: E402
+from jaxengine.physics.tribology.skirt import skirt_pressure, smooth_positive  # noqa: E402
 
 ETA = 0.01  # Pa s, a warm engine oil for every plot
 
 
 def plot_journal(engine, out):
     try:
-        from jaxengine.tribology.journal import short_bearing_force
+        from jaxengine.physics.tribology.journal import short_bearing_force
     except ImportError as err:  # written by another helper; skip if not there yet
         print(f"journal plot skipped: {err}")
         return
@@ -55,7 +55,7 @@ def plot_journal(engine, out):
 
 def plot_ring(engine, out):
     try:
-        from jaxengine.tribology.ring import ring_hydro_load
+        from jaxengine.physics.tribology.ring import ring_hydro_load
     except ImportError as err:
         print(f"ring plot skipped: {err}")
         return

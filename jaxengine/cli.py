@@ -122,7 +122,7 @@ MODELS = {
 
 def _fixes_heat_release(path: Path) -> bool:
     """Whether the TOML file sets `combustion.heat_release_j` (then it is not recalibrated)."""
-    from .units import FIELDS
+    from .design.units import FIELDS
 
     doc = tomllib.loads(path.read_text(encoding="utf-8"))  # already parsed once by load
     return FIELDS[("combustion", "heat_release")].key in doc.get("combustion", {})
@@ -134,16 +134,17 @@ def _engine(config_path: str | None, overrides: dict):
     Raises:
         ConfigError: any bad key, unit, value or combination.
     """
-    from . import config, gas, params, presets
+    from .design import params, presets, toml
+    from .physics import gas
 
     if config_path is None:
         engine, fixed = presets.ricardo_e6(calibrate=False), False
     else:
         path = Path(config_path)
-        engine = config.load(path, calibrate=False)
+        engine = toml.load(path, calibrate=False)
         fixed = _fixes_heat_release(path)
     engine = params.with_params(engine, **overrides)  # ParamNameError is a ConfigError
-    config.validate(engine)
+    toml.validate(engine)
     return engine if fixed else gas.calibrate_heat_release(engine)
 
 
@@ -187,7 +188,7 @@ def summary_rows(result, engine) -> list[tuple[str, str, str]]:
     """(quantity, value, unit) rows of the stdout summary, in engineers' units."""
     import numpy as np
 
-    from .kinematics import displacement_volume
+    from .physics.kinematics import displacement_volume
 
     ch, losses = result.channels, {k: float(v) for k, v in result.losses.items()}
     rows = []
@@ -232,10 +233,11 @@ def _table(rows, title: str) -> str:
 
 def _write(result, engine, folder: Path) -> list[Path]:
     """Everything a run writes, into `folder` (which exists and is empty)."""
-    from . import config, plotting
+    from . import plotting
+    from .design import toml
 
     result.save(str(folder))
-    config.dump(engine, folder / "engine.toml")
+    toml.dump(engine, folder / "engine.toml")
     return plotting.write_figures(result, engine, folder)
 
 
@@ -277,8 +279,8 @@ def write_outputs(result, engine, out: Path) -> list[Path]:
 def _run_simulate(args, options: dict) -> int:
     import equinox as eqx
 
-    from .config import ConfigError, parse_set
-    from .results import SimulationError
+    from .design.toml import ConfigError, parse_set
+    from .result import SimulationError
 
     out = Path(args.out).absolute()
     _check_out(out)
@@ -358,8 +360,10 @@ def main(argv: list[str] | None = None, *, simulate_options: dict | None = None)
     """
     try:
         args = build_parser().parse_args(argv)
-        from ._cache import enable_compilation_cache
+        from .cache import enable_compilation_cache
+        from .devices import configure_cpu
 
+        configure_cpu()  # the command owns its process: one CPU device per core
         enable_compilation_cache()
         _, run = _COMMANDS[args.command]
         return run(args, dict(simulate_options or {}))

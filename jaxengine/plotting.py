@@ -19,8 +19,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from . import kinematics
-from .results import engine_order_spectrum
+from .physics import kinematics
+from .result import engine_order_spectrum
 
 __all__ = ["FIGURES", "overlay", "write_figures"]
 

@@ -53,7 +53,8 @@ def _split_config(items):
 
 def _base_engine(config):
     """The uncalibrated engine for checking input (no compilation)."""
-    from jaxengine import ConfigError, load, presets
+    from jaxengine import ConfigError, load
+    from jaxengine.design import presets
 
     if config is None:
         return presets.ricardo_e6(calibrate=False)
@@ -69,7 +70,7 @@ def _options(args, extra: dict) -> dict:
 
 def _key_range(item: str, what: str, parts: int):
     """(design name, factor, [numbers in TOML units]) of KEY=A:B[:N]."""
-    from jaxengine.config import ConfigError, design_param_from_key
+    from jaxengine.design.toml import ConfigError, design_param_from_key
 
     key, _, text = item.partition("=")
     try:
@@ -111,7 +112,7 @@ def _run_sweep(args, extra: dict) -> int:
     import numpy as np
 
     from jaxengine import ConfigError
-    from jaxengine.config import design_key
+    from jaxengine.design.toml import design_key
 
     from . import plots
     from .sweep import grid, latin_hypercube, sweep
@@ -165,7 +166,7 @@ def _run_sweep(args, extra: dict) -> int:
         progress=True,
     )
     wall = time.perf_counter() - start
-    from jaxengine.config import DESIGN_PARAM_UNITS
+    from jaxengine.design.toml import DESIGN_PARAM_UNITS
 
     factors = [DESIGN_PARAM_UNITS[n][1] for n in names]
     labels = [design_key(n) for n in names]
@@ -279,8 +280,8 @@ def _run_optimise(args, extra: dict) -> int:
     import numpy as np
 
     from jaxengine import ConfigError, SimulationError, dump, with_params
-    from jaxengine.config import design_key
-    from jaxengine.units import FIELDS
+    from jaxengine.design.toml import design_key
+    from jaxengine.design.units import FIELDS
 
     from . import objectives as obj
     from . import plots
@@ -386,7 +387,7 @@ def _run_optimise(args, extra: dict) -> int:
         f"  objective {res.objective:.6g} (start {first:.6g}, {100 * (res.objective / first - 1):+.2f} %)"
     )
     for n, x in res.x.items():
-        from jaxengine.config import DESIGN_PARAM_UNITS
+        from jaxengine.design.toml import DESIGN_PARAM_UNITS
 
         print(f"  {design_key(n)} = {x / DESIGN_PARAM_UNITS[n][1]:.6g}")
     print(

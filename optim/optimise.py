@@ -36,7 +36,7 @@ import numpy as np
 import optax
 
 import jaxengine as je
-from jaxengine.config import ConfigError
+from jaxengine.design.toml import ConfigError
 
 from . import objectives as obj
 from .pipeline import Pipeline

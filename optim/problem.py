@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxengine as je
-from jaxengine.config import DESIGN_PARAM_UNITS, ConfigError, design_key
-from jaxengine.kinematics import displacement_volume
+from jaxengine.design.toml import DESIGN_PARAM_UNITS, ConfigError, design_key
+from jaxengine.physics.kinematics import displacement_volume
 
 from .objectives import CONJUNCTIONS
 
@@ -77,8 +77,8 @@ def scale_of(name: str, engine: je.Engine) -> tuple[float, str]:
 
 
 def _field_for(name: str):
-    from jaxengine.params import _PARAM_PATHS
-    from jaxengine.units import FIELDS
+    from jaxengine.design.params import _PARAM_PATHS
+    from jaxengine.design.units import FIELDS
 
     return FIELDS[_PARAM_PATHS[name]]
 

@@ -19,7 +19,7 @@ the results are bitwise those of the single-device sweep with the same chunk
 
 Where the devices of a round run at once: GPUs, whose programs are dispatched
 asynchronously, and CPU devices when the chunk program makes no batched LAPACK call.
-jaxengine's rigid models qualify: their solves go through `jaxengine.linalg`, which runs a
+jaxengine's rigid models qualify: their solves go through `jaxengine.numerics.linalg`, which runs a
 batch's LU factorisations and triangular solves as XLA loops, and their cycle programs carry
 no host callbacks (jaxengine/_diffrax.py), so each call returns at once and two CPU devices
 run two chunks side by side. The elastic bodies' modal set-up calls LAPACK (eigh, Cholesky)
@@ -46,7 +46,7 @@ import jax
 import numpy as np
 
 import jaxengine as je
-from jaxengine.config import ConfigError
+from jaxengine.design.toml import ConfigError
 
 from .problem import as_numpy, check_bounds, check_names, quantities, simulate_design
 from .records import write_npz
@@ -155,7 +155,7 @@ def runs_side_by_side(program, args, devices) -> bool:
     """Whether calls of the jitted `program` on `args` may run side by side on `devices`:
     on GPUs always; on CPU devices only when the program makes no batched LAPACK call
     (`batched_lapack_calls`; two at once deadlock XLA's CPU pool, module docstring).
-    jaxengine's rigid models solve with `jaxengine.linalg`, whose batch path calls none;
+    jaxengine's rigid models solve with `jaxengine.numerics.linalg`, whose batch path calls none;
     the elastic bodies' modal set-up calls LAPACK on one matrix at a time where the
     swept parameters leave the bodies alone. Lowers the program (tracing, no compile):
     call it once per program."""

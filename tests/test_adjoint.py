@@ -1,4 +1,4 @@
-"""The discrete adjoint of ROS34PW2 (`jaxengine.adjoint`) against reverse mode through
+"""The discrete adjoint of ROS34PW2 (`jaxengine.numerics.adjoint`) against reverse mode through
 diffrax's loop and against central finite differences."""
 
 import diffrax
@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import jaxengine as je
-from jaxengine import adjoint, rosw
+from jaxengine.numerics import adjoint
+from jaxengine.numerics.solvers import ros34pw2 as rosw
 
 SPAN = 2.0
 SAVE_TS = np.linspace(0.0, SPAN, 7)[:-1]

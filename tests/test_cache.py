@@ -18,7 +18,7 @@ import pytest
 from equinox import _errors as equinox_errors
 
 import jaxengine as je
-from jaxengine import _diffrax
+from jaxengine.numerics import diffrax_checks as _diffrax
 
 
 def _foundation_loss(engine, foundation, x):
@@ -74,7 +74,7 @@ _SECOND_PROCESS = textwrap.dedent(
     log.addHandler(Log())
     import jax
     jax.config.update("jax_enable_x64", True)
-    from jaxengine._cache import enable_compilation_cache
+    from jaxengine.cache import enable_compilation_cache
     import jaxengine as je
     enable_compilation_cache()
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # small programs too

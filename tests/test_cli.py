@@ -191,7 +191,7 @@ def test_every_figure_draws_from_synthetic_channels(tmp_path):
 
 
 def test_cache_helper_respects_opt_out(monkeypatch):
-    from jaxengine import _cache
+    from jaxengine import cache as _cache
 
     monkeypatch.setenv("JAXENGINE_NO_CACHE", "1")
     assert _cache.enable_compilation_cache() is None

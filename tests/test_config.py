@@ -1,4 +1,4 @@
-"""TOML load/dump, unit conversion, input validation and `--set` parsing (jaxengine.config)."""
+"""TOML load/dump, unit conversion, input validation and `--set` parsing (jaxengine.design.toml)."""
 
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 import jaxengine as je
-from jaxengine import config
-from jaxengine.config import ConfigError, dump, dumps, load, loads, parse_set, validate
-from jaxengine.units import FIELDS, UNITS, to_si, to_toml
+from jaxengine.design import toml
+from jaxengine.design.toml import ConfigError, dump, dumps, load, loads, parse_set, validate
+from jaxengine.design.units import FIELDS, UNITS, to_si, to_toml
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def preset():
 
 @pytest.fixture
 def fake_gas(monkeypatch):
-    """A stand-in `jaxengine.gas`: calibration is another helper's (and compiles); here we
+    """A stand-in `jaxengine.physics.gas`: calibration is another helper's (and compiles); here we
     only check that load calls it when it should, and what CSV path it hands over."""
     calls = {"calibrate": 0, "trace": []}
 
@@ -40,10 +40,10 @@ def fake_gas(monkeypatch):
             raise ValueError("bad header 'x,y'\nsecond line")
         return jnp.linspace(1e5, 40e5, 16)
 
-    module = types.ModuleType("jaxengine.gas")
+    module = types.ModuleType("jaxengine.physics.gas")
     module.calibrate_heat_release = calibrate_heat_release
     module.load_pressure_trace = load_pressure_trace
-    monkeypatch.setitem(sys.modules, "jaxengine.gas", module)
+    monkeypatch.setitem(sys.modules, "jaxengine.physics.gas", module)
     return calls
 
 
@@ -248,12 +248,12 @@ def test_validate_skips_tracers_under_vmap_and_jit(preset):
 
 
 def test_design_param_units_cover_every_design_param():
-    assert set(config.DESIGN_PARAM_UNITS) == set(je.DESIGN_PARAMS + je.ELASTIC_DESIGN_PARAMS)
-    assert config.DESIGN_PARAM_UNITS["crank_offset"] == ("mm", 1e-3)
-    assert config.design_key("ring_tension") == "ring_tension_mpa"
-    assert config.design_key("compression_ratio") == "compression_ratio"
+    assert set(toml.DESIGN_PARAM_UNITS) == set(je.DESIGN_PARAMS + je.ELASTIC_DESIGN_PARAMS)
+    assert toml.DESIGN_PARAM_UNITS["crank_offset"] == ("mm", 1e-3)
+    assert toml.design_key("ring_tension") == "ring_tension_mpa"
+    assert toml.design_key("compression_ratio") == "compression_ratio"
     for name in je.DESIGN_PARAMS:
-        assert config.design_param_from_key(config.design_key(name))[0] == name
+        assert toml.design_param_from_key(toml.design_key(name))[0] == name
 
 
 def test_parse_set_happy_path():

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from jaxengine.tribology.contact import (
+from jaxengine.physics.tribology.contact import (
     asperity_area,
     asperity_load,
     conjunction_friction,

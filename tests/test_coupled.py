@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxengine as je
-from jaxengine.results import energy_balance_residual
+from jaxengine.result import energy_balance_residual
 
 
 @pytest.fixture(scope="module")

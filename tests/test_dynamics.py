@@ -1,7 +1,7 @@
 """Equations of motion of the crank train against answers written down independently.
 
-No ODE solve through `simulate` here: the Kane-form terms of `dynamics.lagrange_terms`
-against a brute-force Lagrangian built from `dynamics.energies`, the joint constraints,
+No ODE solve through `simulate` here: the Kane-form terms of `multibody.lagrange_terms`
+against a brute-force Lagrangian built from `multibody.energies`, the joint constraints,
 energy conservation of the free mechanism (SciPy DOP853), and the pin kinematics
 against the closed-form slider-crank of `kinematics`.
 """
@@ -13,8 +13,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxengine as je
-from jaxengine import dynamics, kinematics
-from jaxengine.dynamics import Mechanism
+from jaxengine.physics import kinematics, multibody
+from jaxengine.physics.multibody import Mechanism
 
 MECHANISMS = {
     "foundation": Mechanism(),
@@ -59,10 +59,10 @@ def brute_force_terms(engine, mechanism, q, qd, crank=None, rod=None):
     """M = d2T/dqd2, h = dT/dq - (d2T/dqd dq) qd - dV/dq from T, V of `energies` only."""
 
     def kinetic(q, qd):
-        return dynamics.energies(engine, mechanism, q, qd, crank, rod)[0]
+        return multibody.energies(engine, mechanism, q, qd, crank, rod)[0]
 
     def potential(q):
-        return dynamics.energies(engine, mechanism, q, jnp.zeros_like(q), crank, rod)[1]
+        return multibody.energies(engine, mechanism, q, jnp.zeros_like(q), crank, rod)[1]
 
     mass = jax.hessian(kinetic, argnums=1)(q, qd)
     mixed = jax.jacfwd(jax.grad(kinetic, argnums=1), argnums=0)(q, qd)  # [i, j] = d2T/dqd_i dq_j
@@ -73,7 +73,7 @@ def brute_force_terms(engine, mechanism, q, qd, crank=None, rod=None):
 @pytest.mark.parametrize("name", list(MECHANISMS))
 def test_kane_form_equals_brute_force_lagrangian(offset_engine, name):
     mech = MECHANISMS[name]
-    kane = jax.jit(jax.vmap(lambda q, qd: dynamics.lagrange_terms(offset_engine, mech, q, qd)))
+    kane = jax.jit(jax.vmap(lambda q, qd: multibody.lagrange_terms(offset_engine, mech, q, qd)))
     brute = jax.jit(jax.vmap(lambda q, qd: brute_force_terms(offset_engine, mech, q, qd)))
     q, qd = random_states(mech, 32, seed=1)
     (m1, h1), (m2, h2) = kane(q, qd), brute(q, qd)
@@ -94,7 +94,7 @@ def test_kane_form_equals_brute_force_lagrangian(offset_engine, name):
 def test_constraints_hold_identically(offset_engine, name):
     mech = MECHANISMS[name]
     q, _ = random_states(mech, 64, seed=2)
-    res = jax.vmap(lambda q: dynamics.constraint_residuals(offset_engine, mech, q))(q)
+    res = jax.vmap(lambda q: multibody.constraint_residuals(offset_engine, mech, q))(q)
     # The kinematic map solves the constraints in closed form; residuals are roundoff of
     # lengths ~0.24 m (one ulp 2.8e-17 m): 1e-12 m is ~1e4 ulps.
     np.testing.assert_array_less(np.abs(res), 1e-12, err_msg=name)
@@ -110,10 +110,10 @@ def test_free_mechanism_conserves_energy(offset_engine, name):
     @jax.jit
     def rhs(y):
         q, qd = y[:n], y[n:]
-        mass, h = dynamics.lagrange_terms(offset_engine, mech, q, qd)
+        mass, h = multibody.lagrange_terms(offset_engine, mech, q, qd)
         return jnp.concatenate([qd, jnp.linalg.solve(mass, h)])
 
-    energy = jax.jit(lambda y: sum(dynamics.energies(offset_engine, mech, y[:n], y[n:])))
+    energy = jax.jit(lambda y: sum(multibody.energies(offset_engine, mech, y[:n], y[n:])))
     y0 = np.concatenate([q0[0], qd0[0]])
     # 0.05 s is 1.5 crank revolutions at ~190 rad/s: every phase of the rod swing is seen.
     # The free piston drifts laterally in the secondary variant (no skirt), by
@@ -145,7 +145,7 @@ def test_pin_kinematics_match_slider_crank(offset_engine, name):
     qd = qd.at[:, 1:].set(0.0)  # kinematics' rate holds the lateral position fixed
 
     def pin(q):
-        return dynamics.gudgeon_pin(offset_engine, dynamics.unpack(mech, q))
+        return multibody.gudgeon_pin(offset_engine, multibody.unpack(mech, q))
 
     y, v = jax.vmap(lambda q, qd: jax.jvp(pin, (q,), (qd,)))(q, qd)
     lateral = q[:, 1] if mech.secondary_motion else 0.0

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-import jaxengine.elastic as el
-from jaxengine.elastic import beam
+import jaxengine.physics.elastic as el
+from jaxengine.physics.elastic import beam
 
 E, G, RHO = 2.1e11, 8.1e10, 7850.0
 LENGTH, RADIUS = 1.0, 0.01

@@ -151,7 +151,7 @@ def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep(solver):
     Before session 8 the 1200 / 20 member came out 5.7e5 J/m (tangents at the primal
     tolerance) or 1.3e14 J/m (reverse pass); docs/validation.md, "Wrong gradients at 1200 rpm".
     Both take the default tangent pass, ROS34PW2 steps with the tangents' error controlled
-    (`jaxengine.sensitivity`); without that control, from Rodas4's orbit, the 1200 / 40
+    (`jaxengine.numerics.sensitivity`); without that control, from Rodas4's orbit, the 1200 / 40
     member came out -20.53 (the 40.001 N m neighbour -3316, docs/performance.md)."""
     import jax.numpy as jnp
 

@@ -17,7 +17,7 @@ import pytest
 import scipy.linalg as sla
 
 import jaxengine as je
-from jaxengine.elastic import beam, flex
+from jaxengine.physics.elastic import beam, flex
 
 
 @pytest.fixture(scope="module")

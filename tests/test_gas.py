@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from jaxengine import gas, presets
-from jaxengine import kinematics as kin
-from jaxengine.params import with_params
+from jaxengine.design import presets
+from jaxengine.design.params import with_params
+from jaxengine.physics import gas
+from jaxengine.physics import kinematics as kin
 
 DEG = math.pi / 180.0
 

@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import simpson
 
 import jaxengine  # noqa: F401  (float64)
-from jaxengine.tribology import journal as jb
+from jaxengine.physics.tribology import journal as jb
 
 ETA, OMEGA, R, L, C = 0.01, 188.5, 0.025, 0.02, 30e-6
 SIGMA, E_PRIME, ESB, SOB = 0.5e-6, 1.4e11, 0.04, 0.001

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq, minimize_scalar
 
-from jaxengine import kinematics as kin
-from jaxengine.params import Geometry
+from jaxengine.design.params import Geometry
+from jaxengine.physics import kinematics as kin
 
 R, L, BORE = 0.060, 0.240, 0.075
 # Crank offsets 0..12 mm toward the thrust side and pin offsets +-2 mm (the brief's range).

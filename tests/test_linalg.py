@@ -1,4 +1,4 @@
-"""`jaxengine.linalg`: LAPACK for one system, XLA loops under vmap, against NumPy's solves.
+"""`jaxengine.numerics.linalg`: LAPACK for one system, XLA loops under vmap, against NumPy's solves.
 
 Independent references: `numpy.linalg.solve` (LAPACK gesv in float64) for values, the
 closed-form derivatives of x = A^-1 b (dx = A^-1 (db - dA x)) and central differences for
@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxengine import linalg
+from jaxengine.numerics import linalg
 
 
 def _systems(batch, n, k=None, seed=0):

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 import jaxengine as je
-from jaxengine import narrow, rodas
-from jaxengine.dynamics import Mechanism
+from jaxengine.numerics.solvers import rosenbrock as rodas
+from jaxengine.physics import narrow
+from jaxengine.physics.multibody import Mechanism
 
-simulate = importlib.import_module("jaxengine.simulate")  # the module, not je.simulate
+simulate = importlib.import_module("jaxengine.numerics.cycle")
 
 GRID = jnp.linspace(0.0, 1.0, 65)
 

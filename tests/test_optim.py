@@ -267,7 +267,7 @@ def test_duty_cycle_gradient_vmapped_over_speeds_matches_single_points(engine):
 
 
 def test_beam_dimensions_are_design_variables_only_of_an_elastic_body(engine):
-    from jaxengine.config import ConfigError
+    from jaxengine.design.toml import ConfigError
     from optim.optimise import Variables
 
     elastic = je.presets.ricardo_e6(calibrate=False, elastic_rod=True)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import jaxengine as je
-from jaxengine.config import ConfigError
+from jaxengine.design.toml import ConfigError
 from optim import objectives as obj
 from optim.optimise import optimise, read_history
 from optim.pipeline import Pipeline

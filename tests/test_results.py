@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from jaxengine.results import energy_balance_residual, engine_order_spectrum
+from jaxengine.result import energy_balance_residual, engine_order_spectrum
 
 
 def test_engine_order_spectrum_of_known_orders():

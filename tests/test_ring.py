@@ -15,8 +15,8 @@ from scipy.linalg import solve_banded
 from scipy.optimize import brentq
 
 import jaxengine  # noqa: F401  (float64)
-from jaxengine import presets
-from jaxengine.tribology import ring as rg
+from jaxengine.design import presets
+from jaxengine.physics.tribology import ring as rg
 
 ETA, RAD, H, CIRC = 0.01, 0.04, 1e-6, math.pi * 0.075
 A = math.sqrt(2 * RAD * H)
@@ -232,7 +232,7 @@ def test_vmap_equals_loop():
 def test_back_pressure_follows_the_groove_flank():
     """Gas pressure behind the ring on up-strokes, crankcase on down-strokes, the mean at
     the reversal (seed Fig 14)."""
-    from jaxengine.tribology import ring_back_pressure
+    from jaxengine.physics.tribology import ring_back_pressure
 
     p_gas, p_cc = 40e5, 1e5
     np.testing.assert_allclose(ring_back_pressure(p_gas, p_cc, 5.0), p_gas, rtol=1e-12)
@@ -244,7 +244,7 @@ def test_radial_balance_carries_tension_and_gas_load():
     """On an up-stroke with a thick film (no asperity load), the squeeze velocity from the
     balance makes the hydrodynamic load equal (p_e + p_gas - p_cc) B pi D."""
     import jaxengine as je
-    from jaxengine.tribology import ring_hydro_load, ring_radial_balance
+    from jaxengine.physics.tribology import ring_hydro_load, ring_radial_balance
 
     engine = je.presets.ricardo_e6()
     ring, bore = engine.ring, engine.geometry.bore
@@ -265,7 +265,7 @@ def test_ring_laws_are_finite_with_finite_gradients_at_films_the_solver_may_try(
     derivatives in both modes: one NaN partial times the zero cotangent of a rejected step
     made the whole cycle's reverse-mode gradient NaN (rtol 1e-2, session 12)."""
     import jaxengine as je
-    from jaxengine.tribology import (
+    from jaxengine.physics.tribology import (
         ring_conjunction,
         ring_film,
         ring_radial_balance,

@@ -19,10 +19,9 @@ import pytest
 import scipy.linalg as sla
 
 import jaxengine as je
-from jaxengine import dynamics
-from jaxengine import model as model_lib
-from jaxengine.dynamics import Mechanism
-from jaxengine.elastic import flex
+from jaxengine.physics import forces, multibody
+from jaxengine.physics.elastic import flex
+from jaxengine.physics.multibody import Mechanism
 
 COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
 
@@ -78,8 +77,8 @@ def _fe_kinetic_beyond_rigid(engine, mech, rod, q, qd):
     shapes = rod.shapes  # (n, 3, m)
 
     def placed(q):
-        c = dynamics.unpack(mech, q)
-        big_end, theta = dynamics.crankpin(engine, c), dynamics.conrod_angle(engine, c)
+        c = multibody.unpack(mech, q)
+        big_end, theta = multibody.crankpin(engine, c), multibody.conrod_angle(engine, c)
         u = shapes @ c["rod"]
         local = jnp.stack([u[:, 0], stations + u[:, 1]], axis=1)
         turn = jnp.array([[jnp.cos(theta), -jnp.sin(theta)], [jnp.sin(theta), jnp.cos(theta)]])
@@ -106,7 +105,7 @@ def _random_states(mech, seed):
 def test_rod_kinetic_energy_is_the_fe_velocity_fields(engine, rod):
     mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=rod.size - 1)
     for q, qd in _random_states(mech, seed=1):
-        model = dynamics._rod_kinetic(engine, mech, q, qd, None, rod)
+        model = multibody._rod_kinetic(engine, mech, q, qd, None, rod)
         full = _fe_kinetic_beyond_rigid(engine, mech, rod, q, qd)
         np.testing.assert_allclose(float(model), float(full), rtol=1e-9)
 
@@ -121,13 +120,13 @@ def test_rod_frame_terms_are_the_lagrangian_of_its_kinetic_energy(rod):
     rate_scale = np.r_[10.0, 10.0, 300.0, 3.0 * np.ones(n)]
 
     def kinetic(p, pd):
-        return dynamics._rod_frame_kinetic(rod, p[:3], pd[:3], p[3:], pd[3:])
+        return multibody._rod_frame_kinetic(rod, p[:3], pd[:3], p[3:], pd[3:])
 
     for _ in range(4):
         p = jnp.asarray(rng.normal(size=3 + n) * scale)
         pd = jnp.asarray(rng.normal(size=3 + n) * rate_scale)
-        mass_ref, b_ref = dynamics._kinetic_terms(kinetic, p, pd)
-        mass, b = dynamics._rod_frame_terms(rod, p[:3], pd[:3], p[3:], pd[3:])
+        mass_ref, b_ref = multibody._kinetic_terms(kinetic, p, pd)
+        mass, b = multibody._rod_frame_terms(rod, p[:3], pd[:3], p[3:], pd[3:])
         np.testing.assert_allclose(mass, mass_ref, rtol=0, atol=1e-13 * np.abs(mass_ref).max())
         np.testing.assert_allclose(b, b_ref, rtol=0, atol=1e-13 * np.abs(b_ref).max())
 
@@ -140,7 +139,7 @@ def test_lagrange_terms_equal_the_brute_force_lagrangian(engine, rod):
 
     mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=rod.size - 1)
     for q, qd in _random_states(mech, seed=3):
-        mass, h = dynamics.lagrange_terms(engine, mech, q, qd, None, rod)
+        mass, h = multibody.lagrange_terms(engine, mech, q, qd, None, rod)
         mass_ref, h_ref = brute_force_terms(engine, mech, q, qd, rod=rod)
         # roundoff only: 1e-10 of the largest entry (test_dynamics: why this bound)
         np.testing.assert_array_less(np.abs(mass - mass_ref), 1e-10 * np.abs(mass_ref).max())
@@ -154,8 +153,8 @@ def test_rigid_block_of_the_equations_is_the_rigid_rods_at_zero_deflection(engin
     q = jnp.zeros(mech.size).at[: rigid.size].set(rng.normal(size=rigid.size) * 1e-5)
     q = q.at[0].set(1.1)
     qd = jnp.zeros(mech.size).at[0].set(190.0)
-    mass, h = dynamics.lagrange_terms(engine, mech, q, qd, None, rod)
-    mass_rigid, h_rigid = dynamics.lagrange_terms(engine, rigid, q[: rigid.size], qd[: rigid.size])
+    mass, h = multibody.lagrange_terms(engine, mech, q, qd, None, rod)
+    mass_rigid, h_rigid = multibody.lagrange_terms(engine, rigid, q[: rigid.size], qd[: rigid.size])
     np.testing.assert_allclose(mass[:7, :7], mass_rigid, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(h[:7], h_rigid, rtol=1e-12, atol=1e-9)
     assert np.all(np.linalg.eigvalsh(np.asarray(mass)) > 0)
@@ -176,7 +175,7 @@ def test_first_bending_frequency_gradient_wrt_rod_width_matches_central_differen
 def test_model_requires_the_engines_rod(engine):
     mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=5)
     with pytest.raises(ValueError, match="rod_modes"):
-        model_lib.make_model(engine, mech)
+        forces.make_model(engine, mech)
 
 
 @pytest.mark.slow

@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxengine import rodas
-from jaxengine.rodas import Rodas4
-from jaxengine.rosw import Ros34PW2
+from jaxengine.numerics.solvers import rosenbrock as rodas
+from jaxengine.numerics.solvers.ros34pw2 import Ros34PW2
+from jaxengine.numerics.solvers.rosenbrock import Rodas4
 
 jax.config.update("jax_enable_x64", True)
 

@@ -17,7 +17,7 @@ from test_rodas import (
     assert_vmapped_gradient_equals_single_gradients,
 )
 
-from jaxengine.rosw import Ros34PW2
+from jaxengine.numerics.solvers.ros34pw2 import Ros34PW2
 
 jax.config.update("jax_enable_x64", True)
 

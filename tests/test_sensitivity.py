@@ -1,12 +1,12 @@
-"""Forward sensitivities carried by ROS34PW2 (jaxengine.sensitivity)."""
+"""Forward sensitivities carried by ROS34PW2 (jaxengine.numerics.sensitivity)."""
 
 import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxengine.rosw import Ros34PW2
-from jaxengine.sensitivity import live_outputs, solve_with_sensitivities
+from jaxengine.numerics.sensitivity import live_outputs, solve_with_sensitivities
+from jaxengine.numerics.solvers.ros34pw2 import Ros34PW2
 
 SPAN = 2.0
 SAVE_TS = jnp.linspace(0.0, SPAN, 5, endpoint=False)

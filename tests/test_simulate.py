@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 import jaxengine as je
-from jaxengine import kinematics
-from jaxengine.dynamics import Mechanism
-from jaxengine.periodic import default_tangent_tol_ratio, tangent_numerics
-from jaxengine.simulate import Numerics
+from jaxengine.numerics.cycle import Numerics
+from jaxengine.numerics.periodic import default_tangent_tol_ratio, tangent_numerics
+from jaxengine.physics import kinematics
+from jaxengine.physics.multibody import Mechanism
 
 CYCLE = 4.0 * math.pi
 
@@ -250,7 +250,7 @@ def test_bad_tangent_pass_is_rejected(engine, foundation):
 
 
 def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
-    """The periodic orbit's gradient with its tangents carried by `jaxengine.sensitivity`
+    """The periodic orbit's gradient with its tangents carried by `jaxengine.numerics.sensitivity`
     (the default: ROS34PW2 steps, their error controlled) and by `jax.jvp` through the
     primal solver (Rodas4, its tangents at 1e-2 of the tolerance): two discretisations
     of the same derivative, the first with its tangents held to rtol / TANGENT_WEIGHT =

@@ -11,9 +11,14 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_banded
 
-from jaxengine import presets
-from jaxengine.model import SKIRT_GRID
-from jaxengine.tribology.skirt import _cumulative_simpson, _simpson, skirt_pressure, skirt_side
+from jaxengine.design import presets
+from jaxengine.physics.forces import SKIRT_GRID
+from jaxengine.physics.tribology.skirt import (
+    _cumulative_simpson,
+    _simpson,
+    skirt_pressure,
+    skirt_side,
+)
 
 ETA = 0.01  # Pa s, a warm engine oil
 # One compilation per grid size and skirt structure for the whole module.

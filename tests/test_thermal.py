@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from jaxengine.tribology.thermal import thermal_viscosity, vogel_viscosity
+from jaxengine.physics.tribology.thermal import thermal_viscosity, vogel_viscosity
 
 RING = dict(face_width=1.5e-3, density=850.0, specific_heat=2000.0, conductivity=0.14)
 

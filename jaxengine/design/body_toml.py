@@ -1,6 +1,6 @@
 """TOML sections of the elastic bodies: `[crankshaft]` and `[connecting_rod]`.
 
-A section makes the body elastic (`elastic.flex.ElasticCrank` / `ElasticRod`); keys it
+A section makes the body elastic (`design.bodies.ElasticCrank` / `ElasticRod`); keys it
 leaves out come from the base engine's body, or from the defaults when the base body is
 rigid. `elastic = false` makes the body rigid. Keys carry their unit as the engine
 sections' do (`web_thickness_mm = 18`); the dimensions the multibody model sets itself
@@ -16,7 +16,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from .elastic.flex import ElasticCrank, ElasticRod
+from .bodies import ElasticCrank, ElasticRod
 from .params import _at
 from .units import UNITS, ConfigError, Field, check_field, number_to_si, to_toml
 

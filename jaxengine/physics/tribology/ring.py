@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import params
+from ...design import params
 from .contact import (
     asperity_area,
     asperity_load,

@@ -2,7 +2,7 @@
 
 A file has one section per `Engine` group (`[geometry]`, `[masses]`, ... `[operating]`)
 and one key per leaf with its unit appended (`bore_mm = 75`, see `units.FIELDS`); the
-optional `[crankshaft]` and `[connecting_rod]` make those bodies elastic (`body_fields`).
+optional `[crankshaft]` and `[connecting_rod]` make those bodies elastic (`body_toml`).
 Keys a file leaves out come from a base engine. Everything is checked before anything is
 compiled; every problem is a `ConfigError` whose message is one line naming the key, the
 value and unit, and the allowed range.
@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import tomli_w
 
-from . import body_fields, units
+from . import body_toml, units
 from .params import _ELASTIC_PATHS, _PARAM_PATHS, Engine
 from .units import (
     FIELDS,
@@ -70,7 +70,7 @@ def _design_field(name: str) -> Field:
         field = FIELDS[_PARAM_PATHS[name]]
     else:
         section, *path = _ELASTIC_PATHS[name]
-        field = body_fields.field(section, tuple(path))
+        field = body_toml.field(section, tuple(path))
     return dataclasses.replace(field, name=name, group="")
 
 
@@ -151,7 +151,7 @@ def _csv_trace(raw, folder: Path | None, prefix: str):
     if not isinstance(raw, str):
         raise ConfigError(f"{prefix}{key} = {show_raw(raw)}: expected a file name in quotes", key)
     path = Path(raw) if folder is None or Path(raw).is_absolute() else folder / raw
-    from .gas import load_pressure_trace  # lazy: gas imports the whole model
+    from ..physics.gas import load_pressure_trace  # lazy: gas imports the whole model
 
     try:
         return load_pressure_trace(path)
@@ -160,20 +160,20 @@ def _csv_trace(raw, folder: Path | None, prefix: str):
         raise ConfigError(f"{prefix}{key} = {raw!r}: {first}", key) from exc
 
 
-SECTIONS = GROUPS + tuple(body_fields.BODIES)
+SECTIONS = GROUPS + tuple(body_toml.BODIES)
 """Every TOML section: the Engine groups, then the elastic bodies."""
 
 
 def _overrides(doc: dict, folder: Path | None, prefix: str) -> dict[tuple[str, str], object]:
     """(group, field) -> SI value for every key of a parsed TOML document's engine
-    sections (the body sections are read by `body_fields`)."""
+    sections (the body sections are read by `body_toml`)."""
     out: dict[tuple[str, str], object] = {}
     for section, table in doc.items():
         if not isinstance(table, dict):
             home = [f.group for f in FIELDS.values() if f.key == section]
             fix = f"write it under [{home[0]}]" if home else f"sections: {', '.join(SECTIONS)}"
             raise ConfigError(f"{prefix}{section}: a key outside any section; {fix}", section)
-        if section in body_fields.BODIES:
+        if section in body_toml.BODIES:
             continue
         if section not in GROUPS:
             raise ConfigError(
@@ -205,7 +205,7 @@ def _build(base: Engine, overrides: dict[tuple[str, str], object], bodies: dict)
         kwargs = {f.name: getattr(old, f.name) for f in dataclasses.fields(old)}
         kwargs.update({name: v for (g, name), v in overrides.items() if g == group})
         groups[group] = type(old)(**kwargs)
-    for section in body_fields.BODIES:
+    for section in body_toml.BODIES:
         groups[section] = bodies.get(section, getattr(base, section))
     return type(base)(**groups)
 
@@ -215,7 +215,7 @@ def validate(engine: Engine, prefix: str = "") -> None:
     the assembly conditions (`units.validate`); silent on traced engines."""
     units.validate(engine, prefix=prefix)
     if not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(engine)):
-        body_fields.validate(engine, prefix=prefix)
+        body_toml.validate(engine, prefix=prefix)
 
 
 # ---------------------------------------------------------------- load / dump
@@ -251,15 +251,15 @@ def _from_text(text: str, base, calibrate: bool, prefix: str, folder: Path | Non
 
         base = ricardo_e6(calibrate=False)
     bodies = {
-        section: body_fields.from_table(section, doc[section], getattr(base, section), prefix)
-        for section in body_fields.BODIES
+        section: body_toml.from_table(section, doc[section], getattr(base, section), prefix)
+        for section in body_toml.BODIES
         if section in doc
     }
     engine = _build(base, overrides, bodies)
     validate(engine, prefix=prefix)
     given_heat = ("combustion", "heat_release") in overrides
     if calibrate and not given_heat:
-        from .gas import calibrate_heat_release  # lazy: compiles the cycle model
+        from ..physics.gas import calibrate_heat_release  # lazy: compiles the cycle model
 
         engine = calibrate_heat_release(engine)
     return engine
@@ -322,8 +322,8 @@ def dumps(engine: Engine) -> str:
             doc[field.group][field.key] = [to_toml(float(x), field.unit) for x in v]
         else:
             doc[field.group][field.key] = to_toml(float(v), field.unit)
-    for section in body_fields.BODIES:
-        doc[section] = body_fields.to_table(section, getattr(engine, section))
+    for section in body_toml.BODIES:
+        doc[section] = body_toml.to_table(section, getattr(engine, section))
     return _HEADER + tomli_w.dumps(doc)
 
 

@@ -1,6 +1,6 @@
 """ROS34PW2: a Rosenbrock-W stiff solver for diffrax that reuses its Jacobian across steps.
 
-A Rosenbrock method (`jaxengine.rodas`) needs the exact Jacobian J = df/dy at the start of
+A Rosenbrock method (`jaxengine.numerics.solvers.rosenbrock`) needs the exact Jacobian J = df/dy at the start of
 every step: its order conditions assume it. A Rosenbrock-W method satisfies its order
 conditions for any matrix W in place of J; W only has to be close enough to J for
 stability. So the Jacobian, ~40 % of a Rodas4 step on the coupled E6
@@ -25,7 +25,7 @@ II, Sec. IV.7, eq. 7.25), which removes the products W k:
                           + gamma sum_j c_ij u_j,
     a = A G^-1,  c = diag(1/gamma) - G^-1,  y1 = y0 + (b G^-1) u,
 
-the same form as `jaxengine.rodas` solves. W and f_t are the Jacobian and time derivative
+the same form as `jaxengine.numerics.solvers.rosenbrock` solves. W and f_t are the Jacobian and time derivative
 at the start of the step on which they were last computed (`jacobian_age`).
 
 Order, dense output and the reuse are checked against closed forms in tests/test_rosw.py.
@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .rodas import leading_size, linearise, rosenbrock_stages, traced_once
+from .rosenbrock import leading_size, linearise, rosenbrock_stages, traced_once
 
 GAMMA = 0.435866521508459
 # The published tableau (Rang & Angermann 2005; also PETSc's TSROSWRA34PW2), k variables.

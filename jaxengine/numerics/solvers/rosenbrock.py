@@ -34,7 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import linalg, narrow
+from ...physics import narrow
+from .. import linalg
 
 GAMMA = 0.25
 # Stage abscissae c_i and the f_t coefficients d_i (stages 5 and 6 sit at t0 + h, d = 0).

@@ -74,11 +74,10 @@ from jax.custom_derivatives import (
     custom_vjp_primal_tree_values,
 )
 
+from ..design.params import Engine
+from ..physics.narrow import narrowed
 from . import linalg
-from .narrow import narrowed
-from .params import Engine
-from .sensitivity import solve_with_sensitivities
-from .simulate import (
+from .cycle import (
     CYCLE,
     Numerics,
     cycle_start,
@@ -90,6 +89,7 @@ from .simulate import (
     tangent_pass_of,
     vector_field_from_start,
 )
+from .sensitivity import solve_with_sensitivities
 
 _MAX_STEP_RATIO = 10.0  # largest Broyden step, in fixed-point steps (RMS)
 

@@ -31,35 +31,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ...design.bodies import ElasticCrank, ElasticRod
 from . import beam, components
 from .craig_bampton import craig_bampton, generalized_eigh, rigid_elastic_split
 
 INTERFACE = ("bearing1", "bearing2", "bearing3", "crankpin", "flywheel")
 """Interface nodes of the crankshaft, in the order of `CrankModes.shapes`."""
-
-
-class ElasticCrank(eqx.Module):
-    """An elastic crankshaft: its beam geometry and what of its modes to keep.
-
-    The crank radius and the bearing positions of `geometry` are replaced by the engine's
-    (`crank_modes`), so the beam model and the multibody model share their layout.
-
-    Attributes:
-        geometry: beam dimensions [SI] (defaults marked (A) in `components`).
-        damping_ratio: modal damping ratio of every kept mode [-] (A: 2 %, typical of
-            a steel crankshaft in its bearings).
-        stiffness_scale: factor on the beam stiffness [-]; 1 is the steel crank, a large
-            value tends to the rigid crank (the stiff-limit check).
-        modes: static, elastic modes kept (the lowest free-free ones).
-        fixed_interface_modes: static, Craig–Bampton interior modes before the
-            orthonormalisation (more than `modes`, so the kept ones converge).
-    """
-
-    geometry: components.CrankshaftGeometry = components.CrankshaftGeometry()
-    damping_ratio: jax.Array = eqx.field(default=0.02, converter=jnp.asarray)
-    stiffness_scale: jax.Array = eqx.field(default=1.0, converter=jnp.asarray)
-    modes: int = eqx.field(default=6, static=True)
-    fixed_interface_modes: int = eqx.field(default=16, static=True)
 
 
 class CrankModes(eqx.Module):
@@ -157,30 +134,6 @@ ROD_INTERFACE = ("big_end", "small_end")
 """Interface nodes of the connecting rod (its first and last beam node)."""
 
 _IN_PLANE = np.array([0, 1, 5])  # u_x, u_y, theta_z of a node: the mechanism's plane
-
-
-class ElasticRod(eqx.Module):
-    """An elastic connecting rod: its beam geometry and what of its modes to keep.
-
-    The rod moves in the chord frame: the line from the big-end centre (on the crankpin)
-    to the small-end centre (on the gudgeon pin). Its elastic coordinates are the chord's
-    stretch (the Craig–Bampton constraint mode of the small end's axial translation) and
-    the lowest `modes` fixed-interface modes with both ends held on the chord: pinned-pinned
-    bending in the plane of the mechanism (the ends are free to rotate on their pins).
-    The rod length of `geometry` is replaced by the engine's conrod length (`rod_modes`).
-
-    Attributes:
-        geometry: beam dimensions [SI] (defaults marked (A) in `components`).
-        damping_ratio: damping ratio of every elastic coordinate [-] (A: 2 %).
-        stiffness_scale: factor on the beam stiffness [-]; a large value tends to the
-            rigid rod (the stiff-limit check).
-        modes: static, pinned-pinned modes kept besides the stretch.
-    """
-
-    geometry: components.ConrodGeometry = components.ConrodGeometry()
-    damping_ratio: jax.Array = eqx.field(default=0.02, converter=jnp.asarray)
-    stiffness_scale: jax.Array = eqx.field(default=1.0, converter=jnp.asarray)
-    modes: int = eqx.field(default=2, static=True)
 
 
 class RodModes(eqx.Module):

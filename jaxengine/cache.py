@@ -3,7 +3,7 @@
 A first `simulate` compiles for several seconds to tens of seconds; with the on-disk cache
 a second `jaxengine simulate` in a new process loads the compiled programs instead (JAX
 skips programs with host callbacks, which is why jaxengine traces diffrax's argument
-checks without them: `jaxengine._diffrax`). Measured in docs/performance.md, "The
+checks without them: `jaxengine.numerics.diffrax_checks`). Measured in docs/performance.md, "The
 persistent compilation cache (session 29)".
 """
 

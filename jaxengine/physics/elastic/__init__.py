@@ -5,22 +5,16 @@ interface DOFs plus fixed-interface modes, ``components`` builds the crankshaft 
 connecting rod from their dimensions. All SI, float64, differentiable in the dimensions.
 """
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-from . import beam, components  # noqa: E402
-from .beam import assemble, point_mass_matrix, rigid_body_modes  # noqa: E402
-from .components import (  # noqa: E402
-    ConrodGeometry,
-    CrankshaftGeometry,
+from ...design.bodies import ConrodGeometry, CrankshaftGeometry, Steel
+from . import beam, components
+from .beam import assemble, point_mass_matrix, rigid_body_modes
+from .components import (
     FEComponent,
-    Steel,
     conrod,
     crankshaft,
     rigid_mass_matrix,
 )
-from .craig_bampton import (  # noqa: E402
+from .craig_bampton import (
     CraigBampton,
     RigidElasticSplit,
     condensed_boundary_stiffness,

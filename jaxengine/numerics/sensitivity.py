@@ -48,10 +48,10 @@ import jax.numpy as jnp
 import optimistix as optx
 from jax.extend import core as jcore
 
-from . import rosw
-from ._diffrax import diffeqsolve
-from .narrow import narrowed
-from .rodas import leading_size, linearise_along, traced_once
+from ..physics.narrow import narrowed
+from .diffrax_checks import diffeqsolve
+from .solvers import ros34pw2 as rosw
+from .solvers.rosenbrock import leading_size, linearise_along, traced_once
 
 
 class SensitivityInterpolation(diffrax.AbstractLocalInterpolation):

@@ -10,7 +10,7 @@ transient gradient's time goes").
 This module stores the accepted steps' times and states (`diffrax.SaveAt(steps=True)`)
 and differentiates `rosw.Ros34PW2`'s step map with its Jacobian W, f_t and the step h
 held constant, the derivative reverse mode takes through `Ros34PW2(frozen_jacobian=True)`
-and the transpose of `jaxengine.sensitivity`'s tangent step. In the variables u of
+and the transpose of `jaxengine.numerics.sensitivity`'s tangent step. In the variables u of
 `rosw` (stage i's argument z_i = y0 + a_i @ u at t_i = t0 + alpha_i h, M = I - h gamma W):
 
     M u_i = h gamma (f(t_i, z_i; p) + gamma_i h f_t) + gamma c_i @ u,   y1 = y0 + m @ u,
@@ -43,9 +43,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from . import rosw
-from ._diffrax import diffeqsolve
-from .rodas import iteration_matrix_lu, leading_size, linearise, lu_solve
+from .diffrax_checks import diffeqsolve
+from .solvers import ros34pw2 as rosw
+from .solvers.rosenbrock import iteration_matrix_lu, leading_size, linearise, lu_solve
 
 CHUNK = 128
 

@@ -14,7 +14,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .elastic.flex import ElasticCrank, ElasticRod
+from .bodies import ElasticCrank, ElasticRod
 from .units import ParamNameError
 
 jax.config.update("jax_enable_x64", True)
@@ -247,8 +247,8 @@ class Operating(eqx.Module):
 class Engine(eqx.Module):
     """The whole engine: one pytree of parameter groups (SI units).
 
-    `crankshaft` makes the crank elastic (`elastic.flex.ElasticCrank`: its beam
-    geometry and the modes kept), `connecting_rod` the rod (`elastic.flex.ElasticRod`);
+    `crankshaft` makes the crank elastic (`design.bodies.ElasticCrank`: its beam
+    geometry and the modes kept), `connecting_rod` the rod (`design.bodies.ElasticRod`);
     None keeps a body rigid. Their rigid-body properties stay those of `masses` either
     way."""
 

@@ -23,10 +23,15 @@ Every function is pure, broadcasts over its array arguments and works under ``ji
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
-from .params import Geometry
+from ..design.params import Geometry
+
+CYCLE = 4.0 * math.pi
+"""Crank angle of one four-stroke cycle [rad]."""
 
 
 def _offset(geometry: Geometry, lateral=0.0) -> jax.Array:

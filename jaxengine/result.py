@@ -14,8 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import dynamics
-from . import model as model_lib
+from .physics import forces, multibody
 
 
 class SimulationError(RuntimeError):
@@ -107,7 +106,7 @@ def _failure_message(ys_grid, theta_deg, codes, newton_residual, newton_tol):
 def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     """Channels, losses, success flag and stats from the saved states of the kept cycle
     (n_save grid states followed by the final state). Pure arrays: runs under jit."""
-    from .simulate import CYCLE, cycle_start
+    from .numerics.cycle import CYCLE, cycle_start
 
     mech = model.mechanism
     n = numerics.n_save
@@ -117,7 +116,7 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     def at(phi, y):
         t, q_rest, qd, extras, _ = layout.split(y)
         q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-        ev = model_lib.evaluate(engine, model, t, q, qd, extras)
+        ev = forces.evaluate(engine, model, t, q, qd, extras)
         return t, qd[0], ev.channels
 
     t, omega, channels = jax.vmap(at)(phi, grid)
@@ -127,7 +126,7 @@ def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
     def mechanical(phi, y):
         _, q_rest, qd, _, _ = layout.split(y)
         q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-        return dynamics.energies(engine, mech, q, qd, model.crank, model.rod)
+        return multibody.energies(engine, mech, q, qd, model.crank, model.rod)
 
     t0_kin, t0_pot = mechanical(phi[0], y0)
     t1_kin, t1_pot = mechanical(phi[0] + CYCLE, final)

@@ -41,8 +41,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..design.params import Combustion, Engine
 from . import kinematics as kin
-from .params import Combustion, Engine
 
 IVC = -math.pi
 """Intake valve closing, cycle angle [rad] (A: at BDC)."""

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import params
+from ...design import params
 from .contact import greenwood_tripp_F, smooth_floor
 
 _FILM_FLOOR = 0.05  # film floor as a fraction of sigma: the asperities carry a closed film

@@ -32,8 +32,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ..design.params import Engine
 from .elastic.flex import CrankModes, RodModes
-from .params import Engine
 
 GRAVITY = 9.80665  # m/s^2, along -y
 

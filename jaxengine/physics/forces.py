@@ -11,11 +11,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from . import dynamics, gas, kinematics, tribology
-from .dynamics import Mechanism
+from ..design.params import Engine
+from . import gas, kinematics, multibody, tribology
 from .elastic.flex import INTERFACE, CrankModes, RodModes, crank_modes, rod_modes
+from .multibody import Mechanism
 from .narrow import narrow_jvp, tangent_fence
-from .params import Engine
 
 DRIVES = ("dynamometer", "prescribed_speed")
 SKIRT_SIDES = (1.0, -1.0)  # thrust (+x), anti-thrust: the order of the skirt results
@@ -103,7 +103,7 @@ def power_names(model: Model) -> tuple[str, ...]:
 
 def _coords(model: Model, q) -> dict:
     """Named coordinates (and the elastic crank's deflections) at q."""
-    return dynamics.unpack(model.mechanism, q, model.crank)
+    return multibody.unpack(model.mechanism, q, model.crank)
 
 
 class Points(eqx.Module):
@@ -142,11 +142,11 @@ def applied_points(engine: Engine, model: Model, q, qd) -> Points:
 
     def points(q):
         c = _coords(model, q)
-        pin = dynamics.gudgeon_pin(engine, c)
+        pin = multibody.gudgeon_pin(engine, c)
         cos, sin = jnp.cos(c["tilt"]), jnp.sin(c["tilt"])
 
         def on_piston(z, x_from_axis=0.0):
-            """y of a piston point (`dynamics._piston_point_from_pin`), the tilt's cos, sin
+            """y of a piston point (`multibody._piston_point_from_pin`), the tilt's cos, sin
             shared."""
             return pin[1] - sin * (x_from_axis - engine.geometry.pin_offset) + cos * z
 
@@ -162,13 +162,13 @@ def applied_points(engine: Engine, model: Model, q, qd) -> Points:
         if mech.journal_motion:
             axis = jnp.stack([engine.geometry.crank_offset, jnp.zeros((), q.dtype)])
             out["journals"] = jnp.stack(
-                [dynamics.bearing_journal(engine, c, i) - axis for i in range(3)]
+                [multibody.bearing_journal(engine, c, i) - axis for i in range(3)]
             )
-            out["journal_turns"] = jnp.stack([dynamics.crank_rotation(c, i) for i in range(3)])
-            out["flywheel_tilt"] = dynamics.flywheel_tilt(c)
+            out["journal_turns"] = jnp.stack([multibody.crank_rotation(c, i) for i in range(3)])
+            out["flywheel_tilt"] = multibody.flywheel_tilt(c)
         return out
 
-    jacobian, value = dynamics.jacobian_and_values(points, q)
+    jacobian, value = multibody.jacobian_and_values(points, q)
     velocity = jax.tree.map(lambda jac: jac @ qd, jacobian)
     return Points(value=value, velocity=velocity, jacobian=jacobian)
 
@@ -282,9 +282,9 @@ def _skirt(engine: Engine, model, points: Points, qd, c, cd, piston_velocity, ch
         skirt,
         engine.surfaces,
     )
-    normal = dynamics.coordinate_torque(
+    normal = multibody.coordinate_torque(
         mech, "lateral", jnp.sum(res.force_x)
-    ) + dynamics.coordinate_torque(mech, "tilt", jnp.sum(res.moment))
+    ) + multibody.coordinate_torque(mech, "tilt", jnp.sum(res.moment))
     total = normal
     for k, name in enumerate(("thrust", "antithrust")):
         if mech.conjunctions:
@@ -364,7 +364,7 @@ def _crank_elastic(engine: Engine, model: Model, q, qd, c, channels):
     the crankpin's deflection from the line through main journals 1 and 2 (the throw's
     own bending, free of the shaft's motion as a whole)."""
     mech, crank = model.mechanism, model.crank
-    xi_rate = dynamics.named(mech, qd)["modes"]
+    xi_rate = multibody.named(mech, qd)["modes"]
     force = jnp.zeros_like(q).at[mech.crank_slice].set(-crank.damping * xi_rate)
     for k in range(mech.crank_modes):
         channels[f"crank_mode{k}"] = c["modes"][k]
@@ -376,7 +376,7 @@ def _crank_elastic(engine: Engine, model: Model, q, qd, c, channels):
     journal_line = xy[0] + (0.0 - z[0]) / (z[1] - z[0]) * (xy[1] - xy[0])  # at the throw z=0
     channels["crankpin_bending_x"] = xy[3, 0] - journal_line[0]
     channels["crankpin_bending_y"] = xy[3, 1] - journal_line[1]
-    channels["crank_strain_energy"] = dynamics.crank_strain_energy(mech, q, crank)
+    channels["crank_strain_energy"] = multibody.crank_strain_energy(mech, q, crank)
     return force
 
 
@@ -385,14 +385,14 @@ def _rod_elastic(model: Model, q, qd, c, channels):
     the stretch, the modal coordinates, the largest lateral deflection along the rod and
     the rod's strain energy."""
     mech, rod = model.mechanism, model.rod
-    s_rate = dynamics.named(mech, qd)["rod"]
+    s_rate = multibody.named(mech, qd)["rod"]
     force = jnp.zeros_like(q).at[mech.rod_slice].set(-rod.damping * s_rate)
     channels["rod_stretch"] = c["rod_stretch"]
     for k in range(mech.rod_modes):
         channels[f"rod_mode{k}"] = c["rod"][1 + k]
     lateral = rod.lateral @ c["rod"]
     channels["rod_bending_deflection"] = lateral[jnp.argmax(jnp.abs(lateral))]
-    channels["rod_strain_energy"] = dynamics.rod_strain_energy(mech, q, rod)
+    channels["rod_strain_energy"] = multibody.rod_strain_energy(mech, q, rod)
     return force
 
 
@@ -404,7 +404,7 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
             states in `extra_names` order (SI).
     """
     mech = model.mechanism
-    c, cd = _coords(model, q), dynamics.named(mech, qd)
+    c, cd = _coords(model, q), multibody.named(mech, qd)
     theta = kinematics.cycle_angle(c["phi"], engine.geometry)
     p = gas.cylinder_pressure(theta, model.pressure)
     area = jnp.pi * engine.geometry.bore**2 / 4

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from .elastic.flex import ElasticCrank, ElasticRod
+from .bodies import ElasticCrank, ElasticRod
 from .params import (
     Combustion,
     Engine,
@@ -65,10 +65,10 @@ def ricardo_e6(
         calibrate: set the Wiebe heat release by a root find so that the steady brake
             torque equals the load torque (see `gas.calibrate_heat_release`). With
             False the heat release is left at a first guess of 1.0 kJ per cycle.
-        elastic_crank: an elastic crankshaft (`elastic.flex.ElasticCrank()`: the beam
+        elastic_crank: an elastic crankshaft (`design.bodies.ElasticCrank()`: the beam
             model of `elastic.components` with its (A) dimensions, 6 free-free modes,
             2 % modal damping) instead of the rigid one.
-        elastic_rod: an elastic connecting rod (`elastic.flex.ElasticRod()`: the tapered
+        elastic_rod: an elastic connecting rod (`design.bodies.ElasticRod()`: the tapered
             beam of `elastic.components`, chord stretch + 2 pinned-pinned modes, 2 %
             damping) instead of the rigid one.
     """
@@ -175,7 +175,7 @@ def ricardo_e6(
         connecting_rod=ElasticRod() if elastic_rod else None,
     )
     if calibrate:
-        from .gas import calibrate_heat_release
+        from ..physics.gas import calibrate_heat_release
 
         engine = calibrate_heat_release(engine)
     return engine

@@ -1,6 +1,6 @@
 """Beam finite-element models of the crankshaft and the connecting rod.
 
-Axes follow ``jaxengine.kinematics``: ``z`` along the crank axis, ``y`` along the bore axis
+Axes follow ``jaxengine.physics.kinematics``: ``z`` along the crank axis, ``y`` along the bore axis
 toward the head, ``x`` lateral. Both bodies are drawn at geometric crank angle 0 (firing
 TDC with zero offsets): the crank throw points along +y, the rod runs from the big end at
 the crankpin centre to the small end along +y. Axial positions on the crank are measured
@@ -20,71 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ...design.bodies import ConrodGeometry, CrankshaftGeometry
 from . import beam
 
 _MM = 1e-3
-
-
-def _leaf(default):
-    return eqx.field(default=default, converter=jnp.asarray)
-
-
-class Steel(eqx.Module):
-    """Isotropic elastic material [Pa, Pa, kg/m^3]."""
-
-    young: jax.Array = _leaf(2.1e11)  # (A) forged/carbon steel
-    shear: jax.Array = _leaf(2.1e11 / 2.6)  # (A) G = E / (2 (1 + nu)), nu = 0.3
-    density: jax.Array = _leaf(7850.0)  # (A) steel
-
-
-class CrankshaftGeometry(eqx.Module):
-    """Single-throw crankshaft with three main journals and a flywheel, SI units.
-
-    Layout along z (from the throw plane): bearing 1 (free end), web 1, crankpin, web 2,
-    bearings 2 and 3, flywheel. Each web is a rectangular beam from the crank axis to the
-    crankpin (along +y) and on to the counterweight centre (along -y), which carries a
-    lumped counterweight mass.
-    """
-
-    crank_radius: jax.Array = _leaf(111.1 / 2 * _MM)  # (A) E6 stroke 111.1 mm / 2
-    journal_radius: jax.Array = _leaf(25.0 * _MM)  # (A) MODEL.md 7, main bearing journal
-    pin_radius: jax.Array = _leaf(22.0 * _MM)  # (A) 44 mm big-end journal, typical E6 size
-    pin_length: jax.Array = _leaf(28.0 * _MM)  # (A) big-end width + side clearances
-    web_thickness: jax.Array = _leaf(18.0 * _MM)  # (A) axial web thickness, ~0.3 x bore/4
-    web_width: jax.Array = _leaf(75.0 * _MM)  # (A) web width across x, ~1.6 x pin diameter
-    counterweight_radius: jax.Array = _leaf(45.0 * _MM)  # (A) counterweight mass centre
-    counterweight_mass: jax.Array = _leaf(0.9)  # kg each (A) balances the rotating mass
-    # of pin, webs and big end plus ~half the reciprocating mass
-    bearing_positions: jax.Array = _leaf((-0.07, 0.07, 0.11))  # m (A) as presets.ricardo_e6
-    flywheel_position: jax.Array = _leaf(0.16)  # m (A) as presets.ricardo_e6
-    flywheel_mass: jax.Array = _leaf(30.0)  # kg (A) heavy test-bed flywheel (brief)
-    flywheel_polar_inertia: jax.Array = _leaf(0.80)  # kg m^2 (A) presets' crank_inertia
-    flywheel_diametral_inertia: jax.Array = _leaf(0.40)  # kg m^2 (A) thin disc: half polar
-    material: Steel = Steel()
-    elements_per_segment: int = eqx.field(default=4, static=True)
-
-
-class ConrodGeometry(eqx.Module):
-    """Connecting rod: tapered rectangular shank between big-end and small-end centres.
-
-    The shank's in-plane depth (along x at TDC) tapers linearly from ``big_end_depth`` to
-    ``small_end_depth``; its out-of-plane ``width`` (along z) is constant. Each element
-    takes the section at its midpoint (a stepped taper, converging with the mesh). The
-    eyes, bearing shells, cap and bolts are lumped masses at the two centres.
-    """
-
-    length: jax.Array = _leaf(241.0 * _MM)  # (A) E6 rod ~241 mm between centres (brief)
-    width: jax.Array = _leaf(13.0 * _MM)  # (A) equivalent solid width of an I-shank;
-    # gives a rod of ~0.8 kg, presets.ricardo_e6's conrod mass
-    big_end_depth: jax.Array = _leaf(24.0 * _MM)  # (A) shank depth next to the big end
-    small_end_depth: jax.Array = _leaf(17.0 * _MM)  # (A) shank depth next to the small end
-    big_end_mass: jax.Array = _leaf(0.25)  # kg (A) eye + cap + bolts + shells; rod ~0.8 kg
-    big_end_inertia: jax.Array = _leaf((1.3e-4, 1.3e-4, 2.6e-4))  # kg m^2 (A) ring r=32 mm,
-    # about x, y, z through the big-end centre
-    small_end_mass: jax.Array = _leaf(0.06)  # kg (A) eye + bush
-    small_end_inertia: jax.Array = _leaf((0.7e-5, 0.7e-5, 1.35e-5))  # kg m^2 (A) ring r=15 mm
-    material: Steel = Steel()
-    n_elements: int = eqx.field(default=12, static=True)
 
 
 class FEComponent(eqx.Module):

@@ -1,0 +1,1 @@
+"""jaxengine/physics"""
