@@ -21,6 +21,15 @@ from fractions import Fraction
 import jax
 import numpy as np
 
+RPM = 2.0 * math.pi / 60.0
+"""One revolution per minute in rad/s."""
+BAR = 1e5
+"""One bar in Pa."""
+MM = 1e-3
+"""One millimetre in m."""
+UM = 1e-6
+"""One micrometre in m."""
+
 
 class ConfigError(ValueError):
     """Bad configuration or input value; the message is one line naming the key,
@@ -62,8 +71,8 @@ UNITS: dict[str, Unit] = {
     u.suffix: u
     for u in (
         Unit("", 1.0, ""),
-        Unit("mm", 1e-3, "mm"),
-        Unit("um", 1e-6, "um"),
+        Unit("mm", MM, "mm"),
+        Unit("um", UM, "um"),
         Unit("kg", 1.0, "kg"),
         Unit("kg_m2", 1.0, "kg m^2"),
         Unit("kg_m", 1.0, "kg m"),
@@ -71,11 +80,11 @@ UNITS: dict[str, Unit] = {
         Unit("deg_btdc", math.pi / 180.0, "deg BTDC"),
         Unit("c", 1.0, "degC"),  # temperatures stay in Celsius inside (Vogel law)
         Unit("k", 1.0, "K"),
-        Unit("bar", 1e5, "bar"),
+        Unit("bar", BAR, "bar"),
         Unit("mpa", 1e6, "MPa"),
         Unit("gpa", 1e9, "GPa"),
         Unit("pa", 1.0, "Pa"),
-        Unit("rpm", 2.0 * math.pi / 60.0, "rpm"),
+        Unit("rpm", RPM, "rpm"),
         Unit("nm", 1.0, "N m"),
         Unit("nm_s_per_rad", 1.0, "N m s/rad"),
         Unit("j", 1.0, "J"),
