@@ -72,7 +72,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rtols", default=",".join(map(str, RTOLS)))
     parser.add_argument("--reference", default=str(REFERENCE))
-    parser.add_argument("--json", default=None)
+    parser.add_argument("--json", default="benchmarks/results/adjoint_path.json")
     options = parser.parse_args()
     with open(options.reference) as f:
         reference = json.load(f)["reference"]["gradient"]

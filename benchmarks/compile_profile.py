@@ -110,7 +110,9 @@ def main() -> None:
     parser.add_argument(
         "--model", default="coupled", choices=[m for m in MODELS if m != "foundation"]
     )
-    parser.add_argument("--json", default=None, help="also write the profile to this file")
+    parser.add_argument(
+        "--json", default="benchmarks/results/compile_profile.json", help="write the profile here"
+    )
     options = parser.parse_args()
     durations = collections.defaultdict(lambda: collections.defaultdict(float))
     compilations = collections.Counter()

@@ -39,7 +39,7 @@ from scipy_baseline import (  # noqa: E402
 
 import jaxengine as je  # noqa: E402
 
-REFERENCE_J = 12.691422354  # Rodas4 at rtol 1e-10 (scipy_baseline.py, session 13)
+REFERENCE_J = 12.691422354  # Rodas4 at rtol 1e-10 (scipy_baseline.py's reference)
 RTOLS = (1e-2, 3e-3, 1e-3)
 # (pcoeff, icoeff, dcoeff, factormax)
 CONTROLLERS = (

@@ -206,7 +206,9 @@ def main() -> None:
         "multiples of rtol and atol, timed alternately in this process (default: the pass's "
         "own ratio, timed once)",
     )
-    parser.add_argument("--json", default=None, help="also write the rows to this file")
+    parser.add_argument(
+        "--json", default="benchmarks/results/cycle.json", help="write the rows here"
+    )
     parser.add_argument(
         "--cache",
         action="store_true",

@@ -53,7 +53,7 @@ from jaxengine.numerics.sensitivity import solve_with_sensitivities
 
 REPEATS = 3
 MAX_STEPS = 20_000
-REFERENCE = pathlib.Path(__file__).parent / "results" / "gradient_ladder_ros34pw2.json"
+REFERENCE = pathlib.Path(__file__).parent / "results" / "gradient_ladder.json"
 
 
 def _cycle_args(engine, x):
@@ -162,7 +162,9 @@ def sensitivity_ladder(engine, x, y0, pairs, reference) -> list[dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rtol", type=float, default=3e-6)
-    parser.add_argument("--json", default=None, help="also write the table to this file")
+    parser.add_argument(
+        "--json", default="benchmarks/results/gradient_modes.json", help="write the table here"
+    )
     parser.add_argument("--sensitivity-ladder", default=None, help='"rtol:weight,..."')
     parser.add_argument("--reference", default=str(REFERENCE))
     options = parser.parse_args()

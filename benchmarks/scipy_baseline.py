@@ -12,7 +12,7 @@ default rtol = atol = 1e-7), with time and energy accumulators reset, i.e. the s
 the kept cycle of `je.simulate(engine, cycles=2)`. Compared are
 
 * jaxengine's own solvers (`simulate.integrate_cycle` with the PID controller): its
-  default Rodas4 (Rosenbrock, `jaxengine/rodas.py`) and diffrax's Kvaerno5 + Newton, at
+  default Rodas4 (Rosenbrock, `jaxengine/numerics/solvers/rosenbrock.py`) and diffrax's Kvaerno5 + Newton, at
   rtol = atol in a ladder, and
 * `scipy.integrate.solve_ivp` with Radau, BDF and LSODA on the same vector field
   (`simulate.vector_field`, jit-compiled with its arguments closed over, called with

@@ -74,8 +74,8 @@ def part(op_name: str) -> str:
 def instructions(hlo_dir: str) -> tuple[dict, dict]:
     """Where in the program every instruction of the dumped program comes from, and its
     result shape. A fusion is named after its root, which can be a reshape of the mass
-    solve's input while the fusion computes a whole Jacobian's right-hand side (session
-    23: one such kernel held 11 % of the time), so a fusion's part is the most common part
+    solve's input while the fusion computes a whole Jacobian's right-hand side (one such
+    kernel held 11 % of the time), so a fusion's part is the most common part
     among the instructions it fuses (returned as a representative op_name)."""
     names, shapes, fused_calls = {}, {}, {}
     computations: dict[str, list[str]] = collections.defaultdict(list)

@@ -14,7 +14,7 @@ one (`--mode dispatch`, below). Prints designs per second,
 the gain, and whether the concurrent results are bitwise the serial ones; writes them
 with the machine as JSON.
 
-Two findings this measures (docs/performance.md, "Sweeps on all cores of one process"):
+Two findings this measures (docs/performance.md, "Tried and not kept"):
 
 * `--pool P` sets XLA's CPU thread pool to P threads (the `NPROC` environment variable,
   read when the CPU client is created; default here 2 x the cores). With the default
@@ -25,10 +25,10 @@ Two findings this measures (docs/performance.md, "Sweeps on all cores of one pro
   `LuDecomposition`).
 * diffrax checks traced save times with `eqx.error_if`, host callbacks under equinox's
   default; a program with them returns from its call only when done, so calls from one
-  thread ran one after the other (session 28 measured `--mode dispatch` with
-  EQX_ON_ERROR=nan). Since session 29 jaxengine traces those checks without callbacks
-  (jaxengine/_diffrax.py), so dispatched calls return at once and the two devices run
-  together; threads need neither.
+  thread ran one after the other (`--mode dispatch` with EQX_ON_ERROR=nan shows the
+  difference). jaxengine traces those checks without callbacks
+  (jaxengine/numerics/diffrax_checks.py), so dispatched calls return at once and the two
+  devices run together; threads need neither.
 """
 
 from __future__ import annotations
@@ -49,7 +49,9 @@ def main() -> None:
     parser.add_argument("--mode", choices=("threads", "dispatch"), default="threads")
     parser.add_argument("--pool", type=int, default=2 * (os.cpu_count() or 1))
     parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--json", default=None, help="write the table here")
+    parser.add_argument(
+        "--json", default="benchmarks/results/sweep_threads.json", help="write the table here"
+    )
     args = parser.parse_args()
     os.environ["NPROC"] = str(args.pool)  # before JAX creates its CPU client
 

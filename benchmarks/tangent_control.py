@@ -15,7 +15,7 @@ clearance, ring tension at rtol 1e-6): the periodic solve and `jax.grad` of its 
 friction, each timed on the first call and warm (fastest of two).
 
 `--weight` sets `periodic.TANGENT_WEIGHT` (0: the step control on the state alone, the
-pass of session 15), `--ratio` the pass's tolerance over the primal one
+tangents' error not controlled), `--ratio` the pass's tolerance over the primal one
 (`periodic.TANGENT_TOL_RATIO`), `--tangent-pass` the pass; they are module constants read
 while tracing, set here before anything is compiled. docs/performance.md, "Error control
 on the tangents", has the tables this prints.
@@ -119,7 +119,9 @@ def main() -> None:
     parser.add_argument("--weight", type=float, default=periodic.TANGENT_WEIGHT)
     parser.add_argument("--ratio", type=float, default=None, help="default: the pass's")
     parser.add_argument("--points", default=SCAN_POINTS, help='scan: "rpm/N m,..."')
-    parser.add_argument("--json", default=None, help="also write the result to this file")
+    parser.add_argument(
+        "--json", default="benchmarks/results/tangent_control.json", help="write the result here"
+    )
     options = parser.parse_args()
     periodic.TANGENT_WEIGHT = options.weight
     if options.ratio is not None:
