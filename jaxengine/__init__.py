@@ -22,13 +22,37 @@ from .design.params import (
 )
 from .design.toml import ConfigError, dump, load, validate
 from .devices import configure_cpu
+from .options import (
+    CheckpointAdjoint,
+    DiscreteAdjoint,
+    ForwardModeTangents,
+    Kvaerno5,
+    Model,
+    Output,
+    Periodic,
+    Rodas4,
+    Ros34PW2,
+    SensitivityTangents,
+    Transient,
+)
 from .physics import tribology
 from .result import Result, SimulationError, engine_order_spectrum
 from .simulate import orbit_start_size, simulate
 
 __all__ = [
+    "CheckpointAdjoint",
     "DESIGN_PARAMS",
+    "DiscreteAdjoint",
     "ELASTIC_DESIGN_PARAMS",
+    "ForwardModeTangents",
+    "Kvaerno5",
+    "Model",
+    "Output",
+    "Periodic",
+    "Rodas4",
+    "Ros34PW2",
+    "SensitivityTangents",
+    "Transient",
     "ConfigError",
     "Engine",
     "Result",

@@ -1,4 +1,5 @@
-"""`Result`: channels on the kept cycle, energy per cycle, and solver diagnostics.
+"""`Result`: channels on the kept cycle, friction losses and energy terms per cycle, and
+solver diagnostics.
 
 Also the engine-order spectrum of any channel.
 """
@@ -7,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 
 import diffrax
 import equinox as eqx
@@ -14,11 +16,52 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .physics import forces, multibody
+from .numerics.outputs import CycleOutputs
 
 
 class SimulationError(RuntimeError):
     """A solver failure, with the crank angle where it happened and why."""
+
+
+class Losses(dict):
+    """The friction losses per cycle [J]: one entry per conjunction and their `total`.
+
+    Iterating or summing it gives only these. For one release a balance term
+    (`gas_work`, `load_work`, ... now in `Result.energy`) can still be read from it
+    (`losses["gas_work"]`, `losses.get(...)`), with a DeprecationWarning. A pytree (its
+    entries and the energy terms it forwards), so `jax.jit` and `jax.vmap` return it."""
+
+    def __init__(self, friction=(), energy=None):
+        super().__init__(friction)
+        self.energy = dict(energy or {})
+
+    def _deprecated(self, key):
+        warnings.warn(
+            f"Result.losses[{key!r}]: the energy balance terms moved to Result.energy; "
+            f"read Result.energy[{key!r}]",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return self.energy[key]
+
+    def __missing__(self, key):
+        if key in self.energy:
+            return self._deprecated(key)
+        raise KeyError(key)
+
+    def get(self, key, default=None):
+        if key in self:
+            return dict.__getitem__(self, key)
+        if key in self.energy:
+            return self._deprecated(key)
+        return default
+
+
+jax.tree_util.register_pytree_node(
+    Losses,
+    lambda losses: ((dict(losses), losses.energy), None),
+    lambda _, children: Losses(*children),
+)
 
 
 class Result(eqx.Module):
@@ -27,25 +70,33 @@ class Result(eqx.Module):
     Attributes:
         channels: name -> array over the uniform crank-angle grid of the kept cycle (SI;
             `crank_angle` in degrees, 0 = firing TDC, from -360 to 360).
-        losses: name -> energy per cycle, J (friction per conjunction, `total`, and the
-            balance terms `gas_work`, `load_work`, `kinetic_energy_change`,
-            `potential_energy_change`).
+        losses: name -> friction energy per cycle, J: per conjunction and `total` (a
+            `Losses`, built from `friction` and `energy`).
+        energy: name -> the energy balance's other terms per cycle, J: `gas_work`,
+            `load_work`, `kinetic_energy_change`, `potential_energy_change`, and where
+            modelled `film_normal_work`, `elastic_damping_work`
+            (`numerics.outputs.energy_terms`).
         ok: True when every cycle integrated and the periodic orbit converged.
         stats: solver diagnostics (accepted and rejected steps of the kept cycle, the
             periodicity residual).
         failure: a sentence saying where and why the run failed ("" when ok), available
             when values are concrete.
         orbit_start: periodic runs: the orbit's periodic part of the scaled state at
-            the cycle start (`simulate`'s `start` for a nearby design); None for
+            the cycle start (`Periodic(start=...)` for a nearby design); None for
             transient runs.
     """
 
     channels: dict
-    losses: dict
+    friction: dict
+    energy: dict
     ok: jax.Array
     stats: dict
     orbit_start: jax.Array | None = None
     failure: str = eqx.field(static=True, default="")
+
+    @property
+    def losses(self) -> Losses:
+        return Losses(self.friction, self.energy)
 
     def raise_if_failed(self):
         if isinstance(self.ok, jax.core.Tracer):
@@ -54,18 +105,24 @@ class Result(eqx.Module):
             raise SimulationError(self.failure or "simulation failed")
 
     def save(self, directory: str) -> None:
-        """Write `result.npz` (channels) and `summary.json` (losses, stats) to directory."""
+        """Write `result.npz` (channels) and `summary.json` (losses, energy terms, stats)
+        to directory."""
         os.makedirs(directory, exist_ok=True)
         np.savez(
             os.path.join(directory, "result.npz"),
             **{k: np.asarray(v) for k, v in self.channels.items()},
         )
         summary = {
-            "losses_J": {k: float(v) for k, v in self.losses.items()},
+            "losses_J": {k: float(v) for k, v in self.friction.items()},
+            "energy_J": {k: float(v) for k, v in self.energy.items()},
             "ok": bool(self.ok),
             "stats": {k: _json_number(v) for k, v in self.stats.items()},
             "failure": self.failure,
-            "units": {"losses_J": "J per cycle", "channels": "SI; crank_angle in deg"},
+            "units": {
+                "losses_J": "J per cycle",
+                "energy_J": "J per cycle",
+                "channels": "SI; crank_angle in deg",
+            },
         }
         with open(os.path.join(directory, "summary.json"), "w") as f:
             json.dump(summary, f, indent=2)
@@ -98,65 +155,18 @@ def _failure_message(ys_grid, theta_deg, codes, newton_residual, newton_tol):
     if newton_residual is not None and float(newton_residual) > newton_tol:
         return (
             f"periodic orbit did not converge: periodicity residual {float(newton_residual):.2e}"
-            f" > tolerance {newton_tol:.1e} (try more warmup_cycles or max_newton)"
+            f" > tolerance {newton_tol:.1e} (try a larger Periodic(max_newton=...))"
         )
     return ""
 
 
-def assemble(engine, model, layout, y0, ys, n_acc, n_rej, residual, numerics):
-    """Channels, losses, success flag and stats from the saved states of the kept cycle
-    (n_save grid states followed by the final state). Pure arrays: runs under jit."""
-    from .numerics.cycle import CYCLE, cycle_start
-
-    mech = model.mechanism
-    n = numerics.n_save
-    phi = cycle_start(engine) + CYCLE * jnp.arange(n) / n
-    grid, final = ys[:n], ys[n]
-
-    def at(phi, y):
-        t, q_rest, qd, extras, _ = layout.split(y)
-        q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-        ev = forces.evaluate(engine, model, t, q, qd, extras)
-        return t, qd[0], ev.channels
-
-    t, omega, channels = jax.vmap(at)(phi, grid)
-    theta_deg = -360.0 + 720.0 * jnp.arange(n) / n
-    channels = {"time": t, "crank_angle": theta_deg, "speed": omega, **channels}
-
-    def mechanical(phi, y):
-        _, q_rest, qd, _, _ = layout.split(y)
-        q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-        return multibody.energies(engine, mech, q, qd, model.crank, model.rod)
-
-    t0_kin, t0_pot = mechanical(phi[0], y0)
-    t1_kin, t1_pot = mechanical(phi[0] + CYCLE, final)
-    energies = dict(zip(layout.power_names, layout.split(final)[4], strict=True))
-    not_friction = ("gas", "load", "film_normal", "elastic_damping")
-    frictions = {k: v for k, v in energies.items() if k not in not_friction}
-    losses = {
-        **{k: -v for k, v in frictions.items()},  # friction powers are negative (dissipated)
-        "total": -sum(frictions.values(), jnp.zeros(())),
-        "gas_work": energies["gas"],
-        "load_work": energies["load"],
-        "kinetic_energy_change": t1_kin - t0_kin,
-        "potential_energy_change": t1_pot - t0_pot,
-    }
-    if "film_normal" in energies:
-        losses["film_normal_work"] = -energies["film_normal"]  # squeeze-film dissipation
-    if "elastic_damping" in energies:
-        losses["elastic_damping_work"] = -energies["elastic_damping"]  # structural damping
-    ok = jnp.all(jnp.isfinite(ys))
-    stats = {"accepted_steps": n_acc, "rejected_steps": n_rej}
-    if residual is not None:
-        stats["periodicity_residual"] = residual
-        ok = ok & (residual <= numerics.newton_tol)
-    return channels, losses, ok, stats
-
-
-def make_result(assembled, grid_states, codes, residual, numerics, orbit_start=None) -> Result:
-    """Result from `assemble`'s output and the solver codes of every cycle run."""
-    channels, losses, ok, stats = assembled
-    ok = ok & jnp.all(jnp.stack([c == diffrax.RESULTS.successful for c in codes]))
+def make_result(
+    out: CycleOutputs, grid_states, codes, residual, numerics, orbit_start=None
+) -> Result:
+    """Result from `numerics.outputs.assemble`'s outputs and the solver codes of every
+    cycle run."""
+    channels = out.channels
+    ok = out.ok & jnp.all(jnp.stack([c == diffrax.RESULTS.successful for c in codes]))
     failure = _failure_message(
         grid_states,
         np.asarray(channels["crank_angle"])
@@ -168,26 +178,35 @@ def make_result(assembled, grid_states, codes, residual, numerics, orbit_start=N
     )
     return Result(
         channels=channels,
-        losses=losses,
+        friction=out.losses,
+        energy=out.energy,
         ok=ok,
-        stats=stats,
+        stats=out.stats,
         failure=failure,
         orbit_start=orbit_start,
     )
 
 
-def energy_balance_residual(losses: dict) -> jax.Array:
-    """Energy per cycle that the balance misses [J] (MODEL.md 5):
+def energy_balance_residual(terms) -> jax.Array:
+    """Energy per cycle that the balance misses [J]:
     W_gas - W_load - friction - squeeze-film work - modal damping work - change of kinetic
-    and potential (gravity + strain) energy. Zero up to the integration tolerance."""
+    and potential (gravity + strain) energy. Zero up to the integration tolerance.
+
+    Args:
+        terms: a Result, its `losses`, or a mapping with `total` and the energy terms
+            (`Result.energy`'s names)."""
+    if isinstance(terms, Result):
+        terms = terms.losses
+    if isinstance(terms, Losses):
+        terms = {**terms.energy, "total": dict.__getitem__(terms, "total")}
     return (
-        losses["gas_work"]
-        - losses["load_work"]
-        - losses["total"]
-        - losses.get("film_normal_work", 0.0)
-        - losses.get("elastic_damping_work", 0.0)
-        - losses["kinetic_energy_change"]
-        - losses["potential_energy_change"]
+        terms["gas_work"]
+        - terms["load_work"]
+        - terms["total"]
+        - terms.get("film_normal_work", 0.0)
+        - terms.get("elastic_damping_work", 0.0)
+        - terms["kinetic_energy_change"]
+        - terms["potential_energy_change"]
     )
 
 

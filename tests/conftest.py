@@ -70,7 +70,7 @@ def _release_compiled_programs(request):
     A pytest-xdist worker otherwise keeps all the executables of the tests it ran, and with
     them their JIT code's memory mappings: the slow suite's big programs (periodic
     gradients, vmapped Jacobians) hold thousands each, a worker that keeps them all runs
-    toward the kernel's vm.max_map_count (65530), and in session 11's CI one more XLA
+    toward the kernel's vm.max_map_count (65530), and in CI one more XLA
     compilation aborted the worker with memory to spare. Releasing took a worker from
     22947 mappings to 3179 (resident memory stays: the allocator keeps it). Set
     JAXENGINE_TEST_RSS_LOG=path to append each slow test's resident memory (MiB: before,

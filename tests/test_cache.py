@@ -103,6 +103,6 @@ def test_second_process_loads_the_cycle_program(tmp_path):
         ).stdout.split()
         for _ in range(2)
     ]
-    assert "jit__transient_cycle" not in runs[0][1:]
-    assert "jit__transient_cycle" in runs[1][1:]
+    assert "jit_transient_cycle" not in runs[0][1:]
+    assert "jit_transient_cycle" in runs[1][1:]
     np.testing.assert_equal(float(runs[1][0]), float(runs[0][0]))

@@ -122,13 +122,11 @@ def test_periodic_gradient_matches_central_differences(engine):
     the tolerance, `periodic.ELASTIC_SENSITIVITY_TOL_RATIO`) against central differences
     of periodic solves at rtol 1e-7 and newton_tol 1e-7, 1 % steps (bearing clearance;
     crank offset by 0.1 mm): measured 1.7e-4 and 1.4e-5 apart, with the pass at the
-    primal tolerance (`tangent_tol_ratio=1`, the default before session 26) 1.7e-4 and
-    1.4e-5, held to the same 1e-3. newton_tol 1e-8 (until session 29) sits at the cycle
-    map's noise at rtol 1e-7: the orbit search at +1 % bearing clearance met it or stalled
-    at a residual of 1.5e-6 for 30 cycles depending on rounding (clearance x 1.01 met,
-    x 1.0100001 and x 1.0099999 stalled; a first version of session 29's solves, which
-    rounded the Jacobian differently, stalled at x 1.01), while 1e-7 converged in 6-7
-    cycles at all four. The rigid crank's bearing-clearance slope
+    primal tolerance (`tol_ratio=1`) 1.7e-4 and 1.4e-5, held to the same 1e-3.
+    newton_tol 1e-8 would sit at the cycle map's noise at rtol 1e-7: the orbit search at
+    +1 % bearing clearance met it or stalled at a residual of 1.5e-6 for 30 cycles
+    depending on rounding (clearance x 1.01 met, x 1.0100001 and x 1.0099999 stalled),
+    while 1e-7 converged in 6-7 cycles at all four. The rigid crank's bearing-clearance slope
     is 13 % smaller, so the modes' part is tested too."""
     names = ("bearing_clearance", "crank_offset")
     x0 = {n: float(je.get_param(engine, n)) for n in names}

@@ -96,7 +96,7 @@ def solve_with_adjoint(inputs, field, span, save_ts, controller, max_steps, acti
 
     Returns (ys at save_ts (len, n), y(span), accepted steps, rejected steps, result).
     save_ts is a NumPy array in [0, span); the times never move with the inputs (a start
-    that does is one of args, as in `simulate.vector_field_from_start`)."""
+    that does is one of args, as in `cycle.vector_field_from_start`)."""
     sol = _solve(field, *inputs, span, save_ts, controller, max_steps, active)
     return _outputs(sol)
 

@@ -20,9 +20,10 @@ from ..physics import forces, multibody
 from ..physics.kinematics import CYCLE, tdc_angle
 from ..physics.multibody import Mechanism
 from . import linalg
+from .adjoint import solve_with_adjoint
 from .diffrax_checks import diffeqsolve
+from .solvers.rodas4 import Rodas4
 from .solvers.ros34pw2 import Ros34PW2
-from .solvers.rosenbrock import Rodas4
 
 
 class Numerics(eqx.Module):
@@ -136,7 +137,7 @@ def periodic_size(mechanism: Mechanism) -> int:
     return 2 * mechanism.size - 1 + len(forces.extra_names(mechanism))
 
 
-_PERIODIC_TOL_OVER_RTOL = 100.0
+PERIODIC_TOL_OVER_RTOL = 100.0  # `Periodic.newton_tol` None: this times the solver rtol
 
 
 _COORDINATE_SCALES = {
@@ -156,19 +157,20 @@ _EXTRA_INITIAL = {"ring_film": 2e-6}  # m: a typical mid-stroke ring film to sta
 
 
 def setup(engine: Engine, mechanism: Mechanism, drive: str):
-    """The model (structure + pressure table) and the state layout for one engine."""
-    model = forces.make_model(engine, mechanism, drive)
-    return model, make_layout(engine, model)
+    """The engine prepared for a solve (`forces.Prepared`: structure, pressure table,
+    modes) and the state layout."""
+    prepared = forces.prepare(engine, mechanism, drive)
+    return prepared, make_layout(engine, prepared)
 
 
-def make_layout(engine: Engine, model: forces.Model) -> Layout:
-    mech = model.mechanism
+def make_layout(engine: Engine, prepared: forces.Prepared) -> Layout:
+    mech = prepared.mechanism
     omega0 = engine.operating.speed
     rigid = mech.coordinates[1 : mech.n_rigid]
     q_scale = jnp.asarray([_COORDINATE_SCALES[n](engine) for n in rigid], dtype=jnp.float64)
     q_scale = q_scale.reshape(-1)
     if mech.crank_modes:  # a modal coordinate that deflects some interface by a clearance
-        largest = jnp.max(jnp.abs(model.crank.shapes[:, 0:3, :]), axis=(0, 1))
+        largest = jnp.max(jnp.abs(prepared.crank.shapes[:, 0:3, :]), axis=(0, 1))
         q_scale = jnp.concatenate([q_scale, engine.bearings.clearance / largest])
     if mech.elastic_rod:  # rod coordinates are deflections [m]: a skirt clearance
         q_scale = jnp.concatenate([q_scale, jnp.full(mech.rod_size, engine.skirt.clearance)])
@@ -178,12 +180,12 @@ def make_layout(engine: Engine, model: forces.Model) -> Layout:
     ).reshape(-1)
     return Layout(
         mechanism=mech,
-        power_names=("load",) + forces.power_names(model),
+        power_names=("load",) + forces.power_names(prepared),
         q_scale=q_scale,
         qd_scale=qd_scale,
         extra_scale=extra_scale,
         t_scale=1.0 / omega0,
-        energy_scale=_energy_scales(engine, ("load",) + forces.power_names(model)),
+        energy_scale=_energy_scales(engine, ("load",) + forces.power_names(prepared)),
     )
 
 
@@ -203,14 +205,14 @@ def _energy_scales(engine: Engine, names: tuple[str, ...]) -> jax.Array:
     )
 
 
-def accelerations(engine: Engine, model: forces.Model, t, q, qd, extras):
+def accelerations(engine: Engine, prepared: forces.Prepared, t, q, qd, extras):
     """Coordinate accelerations [SI], absorbed drive torque [N m] and the evaluation."""
-    mech = model.mechanism
-    mass, h = multibody.lagrange_terms(engine, mech, q, qd, model.crank, model.rod)
-    ev = forces.evaluate(engine, model, t, q, qd, extras)
+    mech = prepared.mechanism
+    mass, h = multibody.lagrange_terms(engine, mech, q, qd, prepared.crank, prepared.rod)
+    ev = forces.evaluate(engine, prepared, t, q, qd, extras)
     rhs = h + ev.generalised_force
-    if model.drive == "dynamometer":
-        direction = multibody.drive_direction(mech, model.crank, q.dtype)  # at the flywheel
+    if prepared.drive == "dynamometer":
+        direction = multibody.drive_direction(mech, prepared.crank, q.dtype)  # at the flywheel
         torque = forces.drive_torque(engine, direction @ qd)
         qdd = linalg.solve(mass, rhs - torque * direction)
     else:  # prescribed speed: phi'' = 0, the drive supplies what the phi equation lacks
@@ -225,13 +227,13 @@ def accelerations(engine: Engine, model: forces.Model, t, q, qd, extras):
 
 def vector_field(phi, y, args):
     """d(state)/d(phi) of the scaled flat state."""
-    engine, model, layout = args
+    engine, prepared, layout = args
     t, q_rest, qd, extras, _ = layout.split(y)
     q = jnp.concatenate([jnp.atleast_1d(phi), q_rest])
-    qdd, torque, ev = accelerations(engine, model, t, q, qd, extras)
+    qdd, torque, ev = accelerations(engine, prepared, t, q, qd, extras)
     omega = qd[0]
-    flywheel_speed = multibody.drive_direction(model.mechanism, model.crank, y.dtype) @ qd
-    drive_power = torque * (flywheel_speed if model.drive == "dynamometer" else omega)
+    flywheel_speed = multibody.drive_direction(prepared.mechanism, prepared.crank, y.dtype) @ qd
+    drive_power = torque * (flywheel_speed if prepared.drive == "dynamometer" else omega)
     powers = jnp.stack([drive_power] + [ev.powers[n] for n in layout.power_names[1:]])
     return layout.join(
         1.0 / omega, qd[1:] / omega, qdd / omega, ev.extra_rates / omega, powers / omega
@@ -269,11 +271,11 @@ def _solver(name: str, layout: Layout, jacobian_age: int = 1):
 
 
 def vector_field_from_start(t, y, args):
-    """`vector_field` at the crank angle t past a start phi0, args = (engine, model,
+    """`vector_field` at the crank angle t past a start phi0, args = (engine, prepared,
     layout, phi0): for solves whose times must not move with the design (the cycle's
     start, its TDC, does)."""
-    engine, model, layout, phi0 = args
-    return vector_field(phi0 + t, y, (engine, model, layout))
+    engine, prepared, layout, phi0 = args
+    return vector_field(phi0 + t, y, (engine, prepared, layout))
 
 
 def save_offsets(numerics: Numerics) -> jax.Array:
@@ -286,7 +288,7 @@ def step_controller(numerics: Numerics) -> diffrax.PIDController:
     return diffrax.PIDController(rtol=numerics.rtol, atol=numerics.atol, pcoeff=0.3, icoeff=0.4)
 
 
-def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
+def integrate_cycle(engine, prepared, layout, numerics, y0, *, save_grid, adjoint):
     """Integrate the kept cycle from its start (`cycle_start`) over 4 pi. Returns the
     diffrax Solution; with save_grid its ys are the n_save grid states, then the final one."""
     phi0 = cycle_start(engine)
@@ -303,7 +305,7 @@ def integrate_cycle(engine, model, layout, numerics, y0, *, save_grid, adjoint):
         t1=phi1,
         dt0=1e-3,
         y0=y0,
-        args=(engine, model, layout),
+        args=(engine, prepared, layout),
         saveat=saveat,
         stepsize_controller=step_controller(numerics),
         max_steps=numerics.max_steps,
@@ -356,31 +358,17 @@ def reverse_adjoint(numerics: Numerics) -> diffrax.RecursiveCheckpointAdjoint:
     )
 
 
-def integrate_cycle_by_adjoint(engine, model, layout, numerics, y0, *, save_grid):
+def integrate_cycle_by_adjoint(engine, prepared, layout, numerics, y0, *, save_grid):
     """`integrate_cycle` by `adjoint.solve_with_adjoint` (ROS34PW2, its reverse mode the
     discrete adjoint; crank angle counted from the cycle's start). Returns (grid states
     (n_save or 0, n), final state, accepted steps, rejected steps, result)."""
-    from .numerics.adjoint import solve_with_adjoint
-
     offsets = CYCLE * np.arange(numerics.n_save) / numerics.n_save if save_grid else np.zeros(0)
     return solve_with_adjoint(
-        (y0, (engine, model, layout, cycle_start(engine))),
+        (y0, (engine, prepared, layout, cycle_start(engine))),
         vector_field_from_start,
         CYCLE,
         offsets,
         step_controller(numerics),
         numerics.max_steps,
         tuple(range(1 + layout.n_periodic)),
-    )
-
-
-def state_names(layout: Layout) -> tuple[str, ...]:
-    """Name of every component of the flat solver state, in order."""
-    coordinates = layout.mechanism.coordinates
-    return (
-        ("time",)
-        + tuple(coordinates[1:])
-        + tuple(f"{c}_rate" for c in coordinates)
-        + forces.extra_names(layout.mechanism)
-        + tuple(f"{p}_energy" for p in layout.power_names)
     )

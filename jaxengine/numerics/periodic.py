@@ -45,7 +45,7 @@ body, `ELASTIC_SENSITIVITY_TOL_RATIO`), the tangents held
 to it divided by `TANGENT_WEIGHT` (100x looser: they feed a gradient, and the bad steps
 miss by orders of magnitude); "forward_mode" has no control on its tangents and runs
 100x tighter than the primal cycle, with more steps allowed, which makes a bad step rarer
-but does not exclude one (session 8's fix, docs/validation.md, "Wrong gradients at 1200
+but does not exclude one (docs/validation.md, "Wrong gradients at 1200
 rpm": the slope at 1200 / 20 N m was 5.7e5 J/m with Rodas4's tangents at rtol 1e-6, -21.71
 J/m at 1e-8).
 
@@ -106,13 +106,13 @@ class Orbit(NamedTuple):
     iterations: jax.Array  # cycles integrated to find the orbit (incl. the warm-up)
 
 
-def _cycle(z, engine, model, layout, numerics, adjoint):
+def _cycle(z, engine, prepared, layout, numerics, adjoint):
     """One cycle from the periodic part z: (saved states ys, F(z) = Phi(z) - z, solution).
 
-    `model, layout = setup(engine, ...)`, built by the caller once per orbit search: the
+    `prepared, layout = setup(engine, ...)`, built by the caller once per orbit search: the
     elastic bodies' modal reduction (0.3 s for crank + rod) need not be redone per cycle."""
     y0 = layout.with_periodic_part(initial_state(engine, layout), z)
-    sol = integrate_cycle(engine, model, layout, numerics, y0, save_grid=True, adjoint=adjoint)
+    sol = integrate_cycle(engine, prepared, layout, numerics, y0, save_grid=True, adjoint=adjoint)
     return sol.ys, layout.periodic_part(sol.ys[-1]) - z, sol
 
 
@@ -130,11 +130,11 @@ def find_orbit(engine, mechanism, drive, numerics, start=None) -> Orbit:
     B restarts from -I with a start: the previous search's B, tried as well, took more
     cycles (docs/performance.md, "Orbit searches from a nearby design")."""
     engine, start = jax.lax.stop_gradient((engine, start))
-    model, layout = setup(engine, mechanism, drive)
+    prepared, layout = setup(engine, mechanism, drive)
     adjoint = diffrax.RecursiveCheckpointAdjoint()
 
     def run(z):
-        ys, f, sol = _cycle(z, engine, model, layout, numerics, adjoint)
+        ys, f, sol = _cycle(z, engine, prepared, layout, numerics, adjoint)
         ok = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(f))
         stats = sol.stats["num_accepted_steps"], sol.stats["num_rejected_steps"]
         return ys, jnp.where(ok, f, jnp.inf), sol.result, stats
@@ -193,7 +193,7 @@ TANGENT_WEIGHT = 1e-2
 
 def default_tangent_tol_ratio(numerics: Numerics, mechanism) -> float:
     """The tangent pass's tolerance over the primal one when `Numerics.tangent_tol_ratio`
-    is None: `TANGENT_TOL_RATIO` of the pass (`simulate.tangent_pass_of`), and
+    is None: `TANGENT_TOL_RATIO` of the pass (`cycle.tangent_pass_of`), and
     `ELASTIC_SENSITIVITY_TOL_RATIO` for the "sensitivity" pass of a mechanism with an
     elastic crank or rod."""
     tangent_pass = tangent_pass_of(numerics)
@@ -270,8 +270,8 @@ def _orbit_fwd(engine, orbit, mechanism, drive, numerics):
 
         def saved_and_residual(z, p):
             e = _spliced(leaves, treedef, active, p)  # the differentiated leaves from p
-            model, layout = setup(e, mechanism, drive)
-            ys, f, _ = _cycle(z, e, model, layout, tight, diffrax.ForwardMode())
+            prepared, layout = setup(e, mechanism, drive)
+            ys, f, _ = _cycle(z, e, prepared, layout, tight, diffrax.ForwardMode())
             return ys, f
 
         # Forward mode only: the narrow blocks (the skirt law) take their n_z + n_p tangents
@@ -299,9 +299,9 @@ def _sensitivities(leaves, treedef, active, mechanism, drive, numerics, z, p, ba
     def build(inputs):
         z, p = inputs
         e = _spliced(leaves, treedef, active, p)
-        model, layout = setup(e, mechanism, drive)
+        prepared, layout = setup(e, mechanism, drive)
         y0 = layout.with_periodic_part(initial_state(e, layout), z)
-        return y0, (e, model, layout, cycle_start(e))
+        return y0, (e, prepared, layout, cycle_start(e))
 
     layout = jax.eval_shape(
         lambda: setup(_spliced(leaves, treedef, active, p), mechanism, drive)[1]

@@ -1,4 +1,4 @@
-"""The engine model: applied forces on the mechanism and everything reported about them.
+"""The applied forces on the mechanism and everything reported about them.
 
 One function, `evaluate`, computes at a state every generalised force that drives the
 dynamics *and* every diagnostic channel and power that is reported; the vector field and
@@ -29,9 +29,10 @@ SKIRT_SIDES = (1.0, -1.0)  # thrust (+x), anti-thrust: the order of the skirt re
 SKIRT_GRID = 32
 
 
-class Model(eqx.Module):
-    """Static model structure plus what is precomputed from the engine once per solve:
-    the cylinder-pressure table and, for elastic bodies, their modes."""
+class Prepared(eqx.Module):
+    """The engine prepared for a solve: the mechanism (static structure), the drive, and
+    what is precomputed from the engine once per solve: the cylinder-pressure table and,
+    for elastic bodies, their modes."""
 
     mechanism: Mechanism
     pressure: gas.PressureTable
@@ -40,7 +41,9 @@ class Model(eqx.Module):
     rod: RodModes | None = None
 
 
-def make_model(engine: Engine, mechanism: Mechanism, drive: str = "dynamometer") -> Model:
+def prepare(engine: Engine, mechanism: Mechanism, drive: str = "dynamometer") -> Prepared:
+    """`Prepared` of the engine for this mechanism and drive ("dynamometer" or
+    "prescribed_speed")."""
     if drive not in DRIVES:
         raise ValueError(f"drive={drive!r}: allowed {DRIVES}")
     crank = None
@@ -55,7 +58,7 @@ def make_model(engine: Engine, mechanism: Mechanism, drive: str = "dynamometer")
         if engine.connecting_rod is None or engine.connecting_rod.modes != mechanism.rod_modes:
             raise ValueError("mechanism.rod_modes must equal engine.connecting_rod.modes")
         rod = rod_modes(engine.connecting_rod, engine.geometry.conrod_length)
-    return Model(
+    return Prepared(
         mechanism=mechanism,
         pressure=gas.pressure_table(engine),
         drive=drive,
@@ -78,7 +81,7 @@ def extra_names(mechanism: Mechanism) -> tuple[str, ...]:
     return ("ring_film",) if mechanism.conjunctions else ()
 
 
-def power_names(model: Model) -> tuple[str, ...]:
+def power_names(prepared: Prepared) -> tuple[str, ...]:
     """Powers `evaluate` returns (static order), accumulated into energies per cycle.
 
     `gas` is the gas force's power; the conjunction names carry their friction power
@@ -86,7 +89,7 @@ def power_names(model: Model) -> tuple[str, ...]:
     piston and journals (squeeze-film dissipation, part of the energy balance);
     `elastic_damping` the structural damping's power in the elastic crank and rod.
     """
-    mech = model.mechanism
+    mech = prepared.mechanism
     names = ["gas"]
     if mech.conjunctions:
         names.append("ring")
@@ -101,9 +104,9 @@ def power_names(model: Model) -> tuple[str, ...]:
     return tuple(names)
 
 
-def _coords(model: Model, q) -> dict:
+def _coords(prepared: Prepared, q) -> dict:
     """Named coordinates (and the elastic crank's deflections) at q."""
-    return multibody.unpack(model.mechanism, q, model.crank)
+    return multibody.unpack(prepared.mechanism, q, prepared.crank)
 
 
 class Points(eqx.Module):
@@ -121,7 +124,7 @@ class Points(eqx.Module):
         return jnp.tensordot(force, jac, axes=force.ndim)
 
 
-def applied_points(engine: Engine, model: Model, q, qd) -> Points:
+def applied_points(engine: Engine, prepared: Prepared, q, qd) -> Points:
     """The coordinates where the applied forces act, from one forward-mode Jacobian of
     the kinematics (not a derivative trace per point):
 
@@ -138,10 +141,10 @@ def applied_points(engine: Engine, model: Model, q, qd) -> Points:
 
     Only the entries the mechanism uses: no skirt without secondary motion and
     conjunctions, no journals without journal motion."""
-    mech = model.mechanism
+    mech = prepared.mechanism
 
     def points(q):
-        c = _coords(model, q)
+        c = _coords(prepared, q)
         pin = multibody.gudgeon_pin(engine, c)
         cos, sin = jnp.cos(c["tilt"]), jnp.sin(c["tilt"])
 
@@ -185,7 +188,7 @@ def _viscosity(engine: Engine, temperature_c):
 
 
 def _ring(engine: Engine, points: Points, h_ring, p_gas, piston_velocity, channels, powers):
-    """Ring film rate, friction generalised force; seed eqs 6-7, 13-15 (MODEL.md 3.2)."""
+    """Ring film rate, friction generalised force; seed eqs 6-7, 13-15."""
     ring, lub, bore = engine.ring, engine.lubricant, engine.geometry.bore
     circumference = jnp.pi * bore
     u = piston_velocity
@@ -265,11 +268,11 @@ def _skirt_both_sides(
     )(jnp.array(SKIRT_SIDES))
 
 
-def _skirt(engine: Engine, model, points: Points, qd, c, cd, piston_velocity, channels, powers):
+def _skirt(engine: Engine, prepared, points: Points, qd, c, cd, piston_velocity, channels, powers):
     """Thrust and anti-thrust skirt films: lateral force, moment and friction.
 
     Both sides come from one vmapped call of the same law (compiled once)."""
-    mech = model.mechanism
+    mech = prepared.mechanism
     skirt = engine.skirt
     eta = _viscosity(engine, engine.lubricant.liner_temperature)
     res = _skirt_both_sides(
@@ -305,12 +308,12 @@ def _skirt(engine: Engine, model, points: Points, qd, c, cd, piston_velocity, ch
     return total, jnp.dot(normal, qd)
 
 
-def _bearings(engine: Engine, model, points: Points, qd, omega, channels, powers):
+def _bearings(engine: Engine, prepared, points: Points, qd, omega, channels, powers):
     """Three main bearings: film forces on the journals (at their deflected centres) and
     friction torques on the crank (at the journals' rotation, twist included).
 
     The three bearings come from one vmapped call of the law (compiled once)."""
-    mech = model.mechanism
+    mech = prepared.mechanism
     b, surf = engine.bearings, engine.surfaces
     eta = _viscosity(engine, b.inlet_temperature)
 
@@ -358,12 +361,12 @@ def _bearings(engine: Engine, model, points: Points, qd, omega, channels, powers
     return total, jnp.dot(normal, qd)
 
 
-def _crank_elastic(engine: Engine, model: Model, q, qd, c, channels):
+def _crank_elastic(engine: Engine, prepared: Prepared, q, qd, c, channels):
     """The elastic crank's modal damping force (-2 zeta omega xi' on each mode) and its
     channels: modal coordinates, interface deflections (global x, y), flywheel twist, and
     the crankpin's deflection from the line through main journals 1 and 2 (the throw's
     own bending, free of the shaft's motion as a whole)."""
-    mech, crank = model.mechanism, model.crank
+    mech, crank = prepared.mechanism, prepared.crank
     xi_rate = multibody.named(mech, qd)["modes"]
     force = jnp.zeros_like(q).at[mech.crank_slice].set(-crank.damping * xi_rate)
     for k in range(mech.crank_modes):
@@ -380,11 +383,11 @@ def _crank_elastic(engine: Engine, model: Model, q, qd, c, channels):
     return force
 
 
-def _rod_elastic(model: Model, q, qd, c, channels):
+def _rod_elastic(prepared: Prepared, q, qd, c, channels):
     """The elastic rod's damping force (-c_k s_k' on each coordinate) and its channels:
     the stretch, the modal coordinates, the largest lateral deflection along the rod and
     the rod's strain energy."""
-    mech, rod = model.mechanism, model.rod
+    mech, rod = prepared.mechanism, prepared.rod
     s_rate = multibody.named(mech, qd)["rod"]
     force = jnp.zeros_like(q).at[mech.rod_slice].set(-rod.damping * s_rate)
     channels["rod_stretch"] = c["rod_stretch"]
@@ -396,21 +399,21 @@ def _rod_elastic(model: Model, q, qd, c, channels):
     return force
 
 
-def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
+def evaluate(engine: Engine, prepared: Prepared, t, q, qd, extras) -> Evaluation:
     """All applied generalised forces (except the crank drive) and the reported quantities.
 
     Args:
         t: time, s. q, qd: active coordinates and their rates (SI). extras: first-order
             states in `extra_names` order (SI).
     """
-    mech = model.mechanism
-    c, cd = _coords(model, q), multibody.named(mech, qd)
+    mech = prepared.mechanism
+    c, cd = _coords(prepared, q), multibody.named(mech, qd)
     theta = kinematics.cycle_angle(c["phi"], engine.geometry)
-    p = gas.cylinder_pressure(theta, model.pressure)
+    p = gas.cylinder_pressure(theta, prepared.pressure)
     area = jnp.pi * engine.geometry.bore**2 / 4
     gas_force = -(p - engine.combustion.crankcase_pressure) * area
 
-    points = applied_points(engine, model, q, qd)
+    points = applied_points(engine, prepared, q, qd)
     q_total = points.force("ring_belt", gas_force)
     powers = {"gas": gas_force * points.velocity["ring_belt"]}
     pin, pin_velocity = points.value["pin"], points.velocity["pin"]
@@ -427,11 +430,13 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
         q_total = q_total + force
         rates.append(h_rate)
     if mech.secondary_motion:
-        force, power = _skirt(engine, model, points, qd, c, cd, pin_velocity[1], channels, powers)
+        force, power = _skirt(
+            engine, prepared, points, qd, c, cd, pin_velocity[1], channels, powers
+        )
         q_total, normal_power = q_total + force, normal_power + power
         channels.update(piston_lateral=c["lateral"], piston_tilt=c["tilt"])
     if mech.journal_motion:
-        force, power = _bearings(engine, model, points, qd, cd["phi"], channels, powers)
+        force, power = _bearings(engine, prepared, points, qd, cd["phi"], channels, powers)
         q_total, normal_power = q_total + force, normal_power + power
         tilt_rate = points.velocity["flywheel_tilt"]
         channels["flywheel_nodding_velocity"] = engine.masses.flywheel_radius * tilt_rate
@@ -439,9 +444,9 @@ def evaluate(engine: Engine, model: Model, t, q, qd, extras) -> Evaluation:
         powers["film_normal"] = normal_power
     damping = jnp.zeros_like(q)
     if mech.crank_modes:
-        damping = damping + _crank_elastic(engine, model, q, qd, c, channels)
+        damping = damping + _crank_elastic(engine, prepared, q, qd, c, channels)
     if mech.elastic_rod:
-        damping = damping + _rod_elastic(model, q, qd, c, channels)
+        damping = damping + _rod_elastic(prepared, q, qd, c, channels)
     if mech.crank_modes or mech.elastic_rod:
         powers["elastic_damping"] = jnp.dot(damping, qd)
         q_total = q_total + damping

@@ -87,7 +87,7 @@ DENSE = _DENSE_K.T @ _G_INV  # (3, 4): y(theta) = y0 + sum_m theta^(m+1) DENSE[m
 
 def stages(field, t0, y0, h, f0, jac, f_t, lu=None, leading=None):
     """ROS34PW2's stages u (4, n) of one step with the matrix W = jac
-    (`rodas.rosenbrock_stages` with this method's tables)."""
+    (`rosenbrock.rosenbrock_stages` with this method's tables)."""
     return rosenbrock_stages(
         field,
         t0,
