@@ -50,7 +50,7 @@ class CrankshaftGeometry(eqx.Module):
     flywheel_mass: jax.Array = _leaf(30.0)  # kg (A) heavy test-bed flywheel (brief)
     flywheel_polar_inertia: jax.Array = _leaf(0.80)  # kg m^2 (A) presets' crank_inertia
     flywheel_diametral_inertia: jax.Array = _leaf(0.40)  # kg m^2 (A) thin disc: half polar
-    material: Steel = Steel()
+    material: Steel = eqx.field(default_factory=Steel)
     elements_per_segment: int = eqx.field(default=4, static=True)
 
 
@@ -73,7 +73,7 @@ class ConrodGeometry(eqx.Module):
     # about x, y, z through the big-end centre
     small_end_mass: jax.Array = _leaf(0.06)  # kg (A) eye + bush
     small_end_inertia: jax.Array = _leaf((0.7e-5, 0.7e-5, 1.35e-5))  # kg m^2 (A) ring r=15 mm
-    material: Steel = Steel()
+    material: Steel = eqx.field(default_factory=Steel)
     n_elements: int = eqx.field(default=12, static=True)
 
 
@@ -94,7 +94,7 @@ class ElasticCrank(eqx.Module):
             orthonormalisation (more than `modes`, so the kept ones converge).
     """
 
-    geometry: CrankshaftGeometry = CrankshaftGeometry()
+    geometry: CrankshaftGeometry = eqx.field(default_factory=CrankshaftGeometry)
     damping_ratio: jax.Array = eqx.field(default=0.02, converter=jnp.asarray)
     stiffness_scale: jax.Array = eqx.field(default=1.0, converter=jnp.asarray)
     modes: int = eqx.field(default=6, static=True)
@@ -119,7 +119,7 @@ class ElasticRod(eqx.Module):
         modes: static, pinned-pinned modes kept besides the stretch.
     """
 
-    geometry: ConrodGeometry = ConrodGeometry()
+    geometry: ConrodGeometry = eqx.field(default_factory=ConrodGeometry)
     damping_ratio: jax.Array = eqx.field(default=0.02, converter=jnp.asarray)
     stiffness_scale: jax.Array = eqx.field(default=1.0, converter=jnp.asarray)
     modes: int = eqx.field(default=2, static=True)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..design.params import Engine
 from .elastic.flex import CrankModes, RodModes
@@ -292,7 +293,7 @@ def _point_weights(engine: Engine) -> jax.Array:
     )
 
 
-_HEIGHTS = jnp.array([0, 1, 0, 0, 1, 0, 0, 1], dtype=bool)  # which entries of r are y
+_HEIGHTS = np.array([0, 1, 0, 0, 1, 0, 0, 1], dtype=bool)  # which entries of r are y
 
 
 def _rotor_kinetic(engine: Engine, mechanism: Mechanism, q, qd, crank=None):

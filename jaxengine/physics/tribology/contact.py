@@ -6,7 +6,7 @@ Greenwood-Tripp statistical integral
     F_n(lam) = 1/sqrt(2 pi) * int_lam^inf (s - lam)^n exp(-s^2 / 2) ds
 
 gives the asperity load (n = 5/2) and the real area of asperity contact (n = 2). Both are
-evaluated exactly here, not by the usual power-law fits (MODEL.md 3.4).
+evaluated exactly here, not by the usual power-law fits.
 """
 
 from __future__ import annotations
@@ -26,9 +26,11 @@ _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 # rule converges geometrically; 331 nodes (step 0.05) reach ~1e-12 relative for n >= 1
 # and lam in [-15, 40] (checked against scipy.integrate.quad in tests/test_contact.py). Below
 # lam ~ -20 the peak gets narrower than the step in v; such films are not physical.
-_V = jnp.linspace(-12.0, 4.5, 331)
-_DV = float(_V[1] - _V[0])
-_W = jnp.full(_V.shape, _DV).at[0].mul(0.5).at[-1].mul(0.5)
+# NumPy constants (jnp ones would start JAX's backend at import, fixing its device count
+# before `jaxengine.configure_cpu` could choose it).
+_V = np.linspace(-12.0, 4.5, 331)
+_W = np.full(_V.shape, _V[1] - _V[0])
+_W[[0, -1]] *= 0.5
 
 
 def _gaussian_tail(lam):
@@ -57,9 +59,9 @@ def _log_f_quadrature_numpy(n: float, lam: np.ndarray) -> np.ndarray:
     (no underflow at large lam); builds the tables at import."""
     m = max(n, 0.5)
     t_peak = 2.0 * m / (lam + np.sqrt(lam**2 + 4.0 * m))
-    log_t = np.log(t_peak)[:, None] + np.asarray(_V)[None, :]
+    log_t = np.log(t_peak)[:, None] + _V[None, :]
     expo = (n + 1.0) * log_t - 0.5 * (np.exp(log_t) + lam[:, None]) ** 2
-    expo = expo + np.log(np.asarray(_W))[None, :]
+    expo = expo + np.log(_W)[None, :]
     top = expo.max(axis=-1)
     return np.log(_INV_SQRT_2PI) + top + np.log(np.sum(np.exp(expo - top[:, None]), axis=-1))
 
@@ -75,12 +77,12 @@ _TABLE_LAM = np.linspace(_TABLE_LO, _TABLE_HI, round((_TABLE_HI - _TABLE_LO) / _
 
 
 def _build_table(n: float):
-    """(Hermite coefficients of g_n on the table, g_n' at its first node)."""
+    """(Hermite coefficients of g_n on the table (NumPy), g_n' at its first node)."""
     log_f = _log_f_quadrature_numpy(n, _TABLE_LAM)
     log_lower = _log_f_quadrature_numpy(n - 1.0, _TABLE_LAM)
     g = log_f + 0.5 * _TABLE_LAM**2
     slope = _TABLE_LAM - n * np.exp(log_lower - log_f)
-    return jnp.asarray(hermite_coefficients(g, slope, _TABLE_STEP)), float(slope[0])
+    return hermite_coefficients(g, slope, _TABLE_STEP), float(slope[0])
 
 
 def hermite_coefficients(values, slopes, step: float) -> np.ndarray:
@@ -97,13 +99,13 @@ _TABLES = {2.0: _build_table(2.0), 2.5: _build_table(2.5)}
 
 def uniform_hermite(x, lo, step, coefficients):
     """Cubic Hermite interpolant at x on the uniform grid lo + k step from its
-    `hermite_coefficients` (a constant jax array): one gather of the interval's row and Horner's
+    `hermite_coefficients` (a constant array): one gather of the interval's row and Horner's
     rule. C^1; beyond the grid the end cubics extrapolate. Error O(step^4) times the
     fourth derivative."""
     s = (x - lo) / step
     i = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, coefficients.shape[0] - 1)
     t = s - i
-    a, b, c, d = jnp.moveaxis(coefficients[i], -1, 0)
+    a, b, c, d = jnp.moveaxis(jnp.asarray(coefficients)[i], -1, 0)
     return a + t * (b + t * (c + t * d))
 
 

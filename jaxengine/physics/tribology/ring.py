@@ -126,7 +126,7 @@ _RUPTURE_NEWTON_STEPS = 6
 # 4e-11 at 801 nodes), checked against brentq roots in tests/test_ring.py.
 _RUPTURE_NODES = 4097
 _RUPTURE_STEP = math.pi / (_RUPTURE_NODES - 1)
-_RUPTURE_TABLE = jnp.asarray(hermite_coefficients(*_rupture_table(_RUPTURE_NODES), _RUPTURE_STEP))
+_RUPTURE_TABLE = hermite_coefficients(*_rupture_table(_RUPTURE_NODES), _RUPTURE_STEP)  # NumPy
 
 
 def rupture_angle(chi):
