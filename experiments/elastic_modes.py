@@ -24,6 +24,7 @@ import jax  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+import jaxengine as je  # noqa: E402
 import jaxengine.physics.elastic as el  # noqa: E402
 
 RESULTS = pathlib.Path(__file__).parent / "results"
@@ -109,4 +110,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     main()

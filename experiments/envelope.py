@@ -132,5 +132,6 @@ def main():
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     je.enable_compilation_cache()  # as the CLI does: a rerun loads the compiled programs
     main()

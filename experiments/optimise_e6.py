@@ -242,5 +242,6 @@ def draw_progress(history, doe: dict, checked_optimum: float, out: Path) -> str:
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     je.enable_compilation_cache()  # as the CLI does: a rerun loads the compiled programs
     raise SystemExit(main())

@@ -807,7 +807,7 @@ def report(base, offset, elastic, engine, design, links, found, meta) -> str:
         "",
         "Crank angle: 0 = firing TDC, -360..-180 intake, -180..0 compression, 0..180 power, "
         "180..360 exhaust. Parameters the paper does not give are assumed and marked (A) in "
-        "`jaxengine/presets.py` (and MODEL.md section 7); where a difference below traces "
+        "`jaxengine/design/presets.py`; where a difference below traces "
         "back to one, it is named.",
         "",
     ]
@@ -965,5 +965,6 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     je.enable_compilation_cache()  # as the CLI does: a rerun loads the compiled programs
     main()

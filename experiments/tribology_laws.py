@@ -16,6 +16,7 @@ import jax.numpy as jnp  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+import jaxengine as je  # noqa: E402
 from jaxengine.design import presets  # noqa: E402
 from jaxengine.physics.tribology.contact import (
     asperity_area,
@@ -168,4 +169,5 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     main()

@@ -1,8 +1,8 @@
 """Narrow JVPs: push many tangents through a block that depends on few inputs.
 
-The solvers' Jacobian (`rodas.linearise`) pushes one tangent per state column (16 for the
-coupled E6) through the whole vector field. A block such as the two-sided skirt law does
-its work on a grid (2 x 65 points, `model.SKIRT_GRID`) but depends on five state scalars:
+The solvers' Jacobian (`numerics.solvers.rosenbrock.linearise`) pushes one tangent per
+state column (16 for the coupled E6) through the whole vector field. A block such as the two-sided skirt law does
+its work on a grid (2 x 65 points, `forces.SKIRT_GRID`) but depends on five state scalars:
 carrying 16 tangents across the grid costs ~2x what its Jacobian with respect to those five
 inputs costs. `narrow_jvp` wraps such a block so that, while `narrowed()` is active, its
 JVP is
@@ -15,8 +15,9 @@ batched) and d x_live those tangents. The value is the block's; the derivative i
 same linear map evaluated in another order (equal to rounding). With more than
 `max_directions` live scalars, or outside `narrowed()`, the block is differentiated as
 usual: reverse mode (the adjoints' stages) must not pay for J_live in its forward pass.
-Forward-mode passes enter `narrowed()`: `rodas.linearise` (the solvers' Jacobian) and the
-periodic orbit's tangent pass (`periodic._orbit_fwd`, n_z + n_p tangents in every stage).
+Forward-mode passes enter `narrowed()`: the solvers' Jacobian (`linearise`, above) and the
+periodic orbit's tangent pass (`numerics.periodic._orbit_fwd`, n_z + n_p tangents in every
+stage).
 
 `narrowed()` is read when a function is traced, not when it runs: it only selects how a
 derivative is computed, never what it is, so a program traced either way is correct.
