@@ -1,11 +1,11 @@
 """Narrow JVPs: push many tangents through a block that depends on few inputs.
 
 The solvers' Jacobian (`numerics.solvers.rosenbrock.linearise`) pushes one tangent per
-state column (16 for the coupled E6) through the whole vector field. A block such as the two-sided skirt law does
-its work on a grid (2 x 65 points, `forces.SKIRT_GRID`) but depends on five state scalars:
-carrying 16 tangents across the grid costs ~2x what its Jacobian with respect to those five
-inputs costs. `narrow_jvp` wraps such a block so that, while `narrowed()` is active, its
-JVP is
+state column (16 for the coupled E6) through the whole vector field. A block such as the
+two-sided skirt law does its work on a grid (2 x 65 points, `forces.SKIRT_GRID`) but
+depends on five state scalars: carrying 16 tangents across the grid costs ~2x what its
+Jacobian with respect to those five inputs costs. `narrow_jvp` wraps such a block so
+that, while `narrowed()` is active, its JVP is
 
     d out = J_live @ d x_live,
 
