@@ -118,3 +118,19 @@ def test_a_bad_environment_count_is_a_one_line_error_naming_it(bad, monkeypatch)
     with pytest.raises(ValueError, match=r"^JAXENGINE_CPU_DEVICES=.*allowed 'auto'") as error:
         je.configure_cpu()
     assert "\n" not in str(error.value)
+
+
+def test_the_command_line_names_a_bad_environment_count():
+    # The command line calls configure_cpu first: exit 2, one line, nothing computed.
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    done = subprocess.run(
+        [sys.executable, "-m", "jaxengine", "simulate"],
+        env={**env, "JAX_PLATFORMS": "cpu", "JAXENGINE_CPU_DEVICES": "two"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines() == [
+        "jaxengine: error: JAXENGINE_CPU_DEVICES='two': allowed 'auto' or a whole number >= 1"
+    ], done.stderr

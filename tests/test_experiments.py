@@ -2,6 +2,7 @@
 two transient cycles of the coupled model), end to end: each runs, writes what its
 docstring lists, and its checks hold. Slow (a few minutes each on 2 cores)."""
 
+import ast
 import importlib.util
 import json
 import re
@@ -20,6 +21,19 @@ def _script(name):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _is_main_guard(node) -> bool:
+    return isinstance(node, ast.If) and ast.unparse(node.test) == "__name__ == '__main__'"
+
+
+@pytest.mark.parametrize("path", sorted(_EXPERIMENTS.glob("*.py")), ids=lambda p: p.stem)
+def test_a_script_configures_the_cpu_before_it_computes(path):
+    # import jaxengine sets no device count; a script owns its process and sets it first.
+    guards = [node for node in ast.parse(path.read_text()).body if _is_main_guard(node)]
+    assert len(guards) == 1, f"{path.name}: one `if __name__ == '__main__':` block"
+    first = ast.unparse(guards[0].body[0])
+    assert first == "je.configure_cpu()", f"{path.name}: its __main__ block starts with {first}"
 
 
 @pytest.mark.slow
@@ -148,8 +162,8 @@ def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep(solver):
     """jax.grad of the coupled model's periodic total friction w.r.t. crank offset at 0 mm,
     vmapped over (1200 rpm, 20 N m), (1200, 40), (2400, 20) (the offset study's slope
     program), against central differences of the committed crank-offset sweep (+-1.25 mm).
-    Before session 8 the 1200 / 20 member came out 5.7e5 J/m (tangents at the primal
-    tolerance) or 1.3e14 J/m (reverse pass); docs/validation.md, "Wrong gradients at 1200 rpm".
+    With tangents solved at the primal tolerance the 1200 / 20 member comes out 5.7e5 J/m,
+    by the reverse pass 1.3e14 J/m; docs/validation.md, "Wrong gradients at 1200 rpm".
     Both take the default tangent pass, ROS34PW2 steps with the tangents' error controlled
     (`jaxengine.numerics.sensitivity`); without that control, from Rodas4's orbit, the 1200 / 40
     member came out -20.53 (the 40.001 N m neighbour -3316, docs/performance.md)."""
