@@ -134,4 +134,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     main()

@@ -50,6 +50,7 @@ for name in ("jax._src.compiler", "jax._src.compilation_cache"):
     log.addHandler(Log())
 import numpy as np
 import jaxengine as je
+je.configure_cpu()
 je.enable_compilation_cache()
 engine = je.presets.ricardo_e6()
 times = {}

@@ -197,4 +197,5 @@ def _write(out: dict, path: str) -> None:
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     main()

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from scipy_baseline import DRIVE, S, start_state
 from sweep import add_elastic_argument, e6_preset
 
+import jaxengine as je
 from jaxengine.numerics.solvers.ros34pw2 import Ros34PW2
 from jaxengine.numerics.solvers.rosenbrock import linearise
 from jaxengine.physics import tribology
@@ -181,4 +182,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     main()

@@ -41,6 +41,7 @@ def worker(processes: int, rank: int, port: int, n: int, chunk: int, out: str) -
         jax.distributed.initialize(f"localhost:{port}", num_processes=processes, process_id=rank)
     import jaxengine as je
 
+    je.configure_cpu()  # the worker owns its process: one CPU device per core
     sys.path.insert(0, HERE)
     from sweep import NAMES, designs
 

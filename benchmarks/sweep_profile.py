@@ -42,6 +42,8 @@ os.environ["XLA_FLAGS"] = (
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
+import jaxengine as je  # noqa: E402
+
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from sweep import add_elastic_argument, designs, e6_preset, single  # noqa: E402
 
@@ -146,4 +148,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
+    je.configure_cpu()  # the script owns its process: one CPU device per core
     main()

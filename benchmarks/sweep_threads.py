@@ -61,6 +61,7 @@ def main() -> None:
     jax.config.update("jax_num_cpu_devices", 2)
     import jaxengine as je
 
+    je.configure_cpu()  # classic emitters; the two devices asked above stay
     sys.path.insert(0, HERE)
     from scipy_baseline import machine
     from sweep import designs, single

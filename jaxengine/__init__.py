@@ -20,7 +20,15 @@ from .design.params import (
     get_param,
     with_params,
 )
-from .design.toml import ConfigError, dump, load, validate
+from .design.toml import (
+    ConfigError,
+    design_key,
+    design_param_from_key,
+    design_param_unit,
+    dump,
+    load,
+    validate,
+)
 from .devices import configure_cpu
 from .options import (
     CheckpointAdjoint,
@@ -36,6 +44,7 @@ from .options import (
     Transient,
 )
 from .physics import tribology
+from .physics.kinematics import displacement_volume
 from .result import Result, SimulationError, engine_order_spectrum
 from .simulate import orbit_start_size, simulate
 
@@ -58,7 +67,11 @@ __all__ = [
     "Result",
     "SimulationError",
     "configure_cpu",
+    "design_key",
+    "design_param_from_key",
+    "design_param_unit",
     "design_params",
+    "displacement_volume",
     "dump",
     "enable_compilation_cache",
     "engine_order_spectrum",

@@ -7,13 +7,29 @@ written into a hidden temporary sibling of the output folder and moved into plac
 end, so an interrupted or failed run leaves no half-written folder.
 
 Each subcommand is one entry of `_COMMANDS`: a function adding its arguments and a
-function running it (`sweep`, `optimise` and `sensitivity` join the same table).
+function running it.
+
+Plugin commands: other packages add subcommands under the `jaxengine.commands`
+entry-point group (optim registers `sweep`, `optimise` and `sensitivity`). Each entry
+point is an `(add_arguments, run)` pair: `add_arguments(subparsers)` adds one argparse
+subparser, `run(args, simulate_options) -> exit code` runs it (`simulate_options`: the
+extra `jaxengine.simulate` keywords given to `main`). A plugin may use these names of
+this module, and no others:
+
+- `UsageError`: raise it for bad input; `main` prints its message as the one error line
+  `jaxengine: error: ...` and exits with `EXIT_USAGE` (2).
+- `say(message)`: one progress line `jaxengine: message` on stderr.
+- `check_out_dir(out)`: refuse an `--out` path that cannot become a folder (UsageError),
+  before any work is done.
+- `engine_from_args(config, overrides)`: the engine a command runs: the TOML file (or the
+  Ricardo E6 preset), SI overrides by design name, validated, heat release calibrated
+  unless the file fixes it (UsageError naming the bad key, unit or value).
+- `EXIT_USAGE`, `EXIT_IO`: the exit codes of bad input and of outputs not written.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import shutil
 import sys
@@ -25,8 +41,6 @@ from pathlib import Path
 
 EXIT_USAGE = 2  # bad input of any kind (argparse's code for usage errors too)
 EXIT_IO = 1  # the run succeeded but its outputs could not be written
-_RPM = 2.0 * math.pi / 60.0
-_CYCLE = 4.0 * math.pi  # crank angle of one four-stroke cycle, rad
 _BALANCE = (
     "total",
     "gas_work",
@@ -49,7 +63,8 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _say(message: str) -> None:
+def say(message: str) -> None:
+    """Print one progress line `jaxengine: message` on stderr (stdout keeps the results)."""
     print(f"jaxengine: {message}", file=sys.stderr, flush=True)
 
 
@@ -128,28 +143,44 @@ def _fixes_heat_release(path: Path) -> bool:
     return FIELDS[("combustion", "heat_release")].key in doc.get("combustion", {})
 
 
-def _engine(config_path: str | None, overrides: dict):
-    """The engine to simulate: file or preset, overrides applied, checked, calibrated.
+def engine_from_args(config_path: str | None, overrides: dict | None = None):
+    """The engine a command runs: file or preset, overrides applied, checked, calibrated.
+
+    Args:
+        config_path: a TOML engine file (keys with units); None: the Ricardo E6 preset.
+        overrides: design parameter name -> SI value (`{"crank_offset": 6e-3}`).
+
+    Returns:
+        The `Engine`, its heat release calibrated to the brake load unless the file
+        sets `combustion.heat_release_j`.
 
     Raises:
-        ConfigError: any bad key, unit, value or combination.
+        UsageError: any bad key, unit, value or combination (the ConfigError's message).
     """
     from .design import params, presets, toml
     from .physics import gas
 
-    if config_path is None:
-        engine, fixed = presets.ricardo_e6(calibrate=False), False
-    else:
-        path = Path(config_path)
-        engine = toml.load(path, calibrate=False)
-        fixed = _fixes_heat_release(path)
-    engine = params.with_params(engine, **overrides)  # ParamNameError is a ConfigError
-    toml.validate(engine)
-    return engine if fixed else gas.calibrate_heat_release(engine)
+    try:
+        if config_path is None:
+            engine, fixed = presets.ricardo_e6(calibrate=False), False
+        else:
+            path = Path(config_path)
+            engine = toml.load(path, calibrate=False)
+            fixed = _fixes_heat_release(path)
+        engine = params.with_params(engine, **(overrides or {}))  # ParamNameError: ConfigError
+        toml.validate(engine)
+        return engine if fixed else gas.calibrate_heat_release(engine)
+    except toml.ConfigError as exc:
+        raise UsageError(str(exc)) from None
 
 
-def _check_out(out: Path) -> None:
-    """Refuse an output path that cannot become a folder, before any work is done."""
+def check_out_dir(out: Path) -> None:
+    """Refuse an output path that cannot become a folder, before any work is done.
+
+    Raises:
+        UsageError: `out` exists and is no folder, or its nearest existing parent is not
+            a writable folder.
+    """
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder")
     existing = out
@@ -168,19 +199,19 @@ def _simulate(engine, cycles: int | None, options: dict):
 
     start = time.perf_counter()
     if cycles is None:
-        _say(
+        say(
             "simulating the periodic steady state (shooting on one cycle; "
             "the first run on this machine compiles for a while) ..."
         )
         result = simulate(engine, **options)
     else:
-        _say(f"simulating {cycles} cycle(s) from rest ...")
+        say(f"simulating {cycles} cycle(s) from rest ...")
 
         def progress(k: int, n: int) -> None:
-            _say(f"cycle {k}/{n} done, {time.perf_counter() - start:.1f} s")
+            say(f"cycle {k}/{n} done, {time.perf_counter() - start:.1f} s")
 
         result = simulate(engine, cycles=cycles, progress=progress, **options)
-    _say(f"simulation done in {time.perf_counter() - start:.1f} s")
+    say(f"simulation done in {time.perf_counter() - start:.1f} s")
     return result
 
 
@@ -188,20 +219,22 @@ def summary_rows(result, engine) -> list[tuple[str, str, str]]:
     """(quantity, value, unit) rows of the stdout summary, in engineers' units."""
     import numpy as np
 
-    from .physics.kinematics import displacement_volume
+    from .design.units import BAR, RPM
+    from .physics.kinematics import CYCLE, displacement_volume
 
-    ch, losses = result.channels, {k: float(v) for k, v in result.losses.items()}
+    terms = {**result.losses, **result.energy}  # friction losses and the balance terms
+    ch, losses = result.channels, {k: float(v) for k, v in terms.items()}
     rows = []
     if "speed" in ch:
         mean = 1.0 / np.mean(1.0 / np.asarray(ch["speed"]))  # time mean on an angle grid
-        rows.append(("mean crank speed", f"{mean / _RPM:.1f}", "rpm"))
+        rows.append(("mean crank speed", f"{mean / RPM:.1f}", "rpm"))
     if "load_work" in losses:
-        rows.append(("brake torque (mean)", f"{losses['load_work'] / _CYCLE:.2f}", "N m"))
+        rows.append(("brake torque (mean)", f"{losses['load_work'] / CYCLE:.2f}", "N m"))
     if "gas_pressure" in ch:
         p = np.asarray(ch["gas_pressure"])
         k = int(np.argmax(p))
         angle = float(np.asarray(ch["crank_angle"])[k])
-        rows.append(("peak cylinder pressure", f"{p[k] / 1e5:.2f}", f"bar at {angle:.1f} deg"))
+        rows.append(("peak cylinder pressure", f"{p[k] / BAR:.2f}", f"bar at {angle:.1f} deg"))
     for key in (
         "gas_work",
         "load_work",
@@ -214,7 +247,7 @@ def summary_rows(result, engine) -> list[tuple[str, str, str]]:
     friction = [k for k in losses if k not in _BALANCE]
     volume = float(displacement_volume(engine.geometry))
     for key in friction + (["total"] if friction else []):
-        fmep = losses[key] / volume / 1e5
+        fmep = losses[key] / volume / BAR
         rows.append(
             (f"friction loss: {key}", f"{losses[key]:.4f}", f"J/cycle  (FMEP {fmep:.4f} bar)")
         )
@@ -283,16 +316,13 @@ def _run_simulate(args, options: dict) -> int:
     from .result import SimulationError
 
     out = Path(args.out).absolute()
-    _check_out(out)
+    check_out_dir(out)
     try:
         overrides = parse_set(args.set)
     except ConfigError as exc:
         text = str(exc)
         raise UsageError(text if text.startswith("--set") else f"--set {text}") from None
-    try:
-        engine = _engine(args.config, overrides)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
+    engine = engine_from_args(args.config, overrides)
     try:
         result = _simulate(
             engine, args.cycles, {**MODELS[args.model], "solver": args.solver, **options}
@@ -307,7 +337,7 @@ def _run_simulate(args, options: dict) -> int:
     try:
         paths = write_outputs(result, engine, out)
     except OSError as exc:
-        _say(f"error: cannot write {args.out}: {exc.strerror or exc}")
+        say(f"error: cannot write {args.out}: {exc.strerror or exc}")
         return EXIT_IO
     figures = sum(p.suffix == ".png" for p in paths)
     print(f"wrote {args.out}: result.npz, summary.json, engine.toml and {figures} figures")
@@ -363,7 +393,10 @@ def main(argv: list[str] | None = None, *, simulate_options: dict | None = None)
         from .cache import enable_compilation_cache
         from .devices import configure_cpu
 
-        configure_cpu()  # the command owns its process: one CPU device per core
+        try:
+            configure_cpu()  # the command owns its process: one CPU device per core
+        except ValueError as exc:  # a bad JAXENGINE_CPU_DEVICES
+            raise UsageError(str(exc)) from None
         enable_compilation_cache()
         _, run = _COMMANDS[args.command]
         return run(args, dict(simulate_options or {}))

@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .design.units import BAR, MM, RPM, UM
 from .physics import kinematics
 from .result import engine_order_spectrum
 
@@ -27,7 +28,6 @@ __all__ = ["FIGURES", "overlay", "write_figures"]
 _SEED = "Perera et al. 2010"
 _STROKES = (("intake", -270.0), ("compression", -90.0), ("power", 90.0), ("exhaust", 270.0))
 _DEAD_CENTRES = (-360.0, -180.0, 0.0, 180.0, 360.0)
-_BAR, _MM, _UM, _RPM = 1e5, 1e-3, 1e-6, 2.0 * math.pi / 60.0
 _CONJUNCTIONS = ("ring", "skirt_thrust", "skirt_antithrust", "bearing1", "bearing2", "bearing3")
 
 
@@ -120,7 +120,7 @@ def pressure(result, engine) -> Figure | None:
     if not _has(result, "gas_pressure"):
         return None
     fig, ax = _new()
-    p = _ch(result, "gas_pressure") / _BAR
+    p = _ch(result, "gas_pressure") / BAR
     theta = _angle(result)
     ax.plot(theta, p, lw=1.4, label="cylinder pressure")
     k = int(np.argmax(p))
@@ -144,7 +144,7 @@ def pv_diagram(result, engine) -> Figure | None:
             np.deg2rad(theta), engine.geometry, engine.combustion.compression_ratio
         )
     )
-    p = _ch(result, "gas_pressure") / _BAR
+    p = _ch(result, "gas_pressure") / BAR
     fig, ax = _new(size=(6.5, 5.0))
     for label, centre in _STROKES:
         sel = (theta >= centre - 90.0) & (theta <= centre + 90.0)
@@ -164,7 +164,7 @@ def piston_kinematics(result, engine) -> Figure | None:
     fig, axes = _new(3, 1, size=(8.0, 8.0), sharex=True)
     theta = _angle(result)
     v = _ch(result, "piston_velocity")
-    axes[0].plot(theta, _ch(result, "piston_position") / _MM, lw=1.2)
+    axes[0].plot(theta, _ch(result, "piston_position") / MM, lw=1.2)
     axes[0].set_ylabel("Pin position [mm]")
     axes[1].plot(theta, v, lw=1.2)
     axes[1].set_ylabel("Velocity [m/s]")
@@ -182,12 +182,12 @@ def piston_kinematics(result, engine) -> Figure | None:
 def crank_speed(result, engine) -> Figure | None:
     """Crank speed [rpm] over the cycle, with the set speed."""
     fig = _line_figure(
-        result, [("speed", "crank speed")], "Crank speed [rpm]", "Crank speed over the cycle", _RPM
+        result, [("speed", "crank speed")], "Crank speed [rpm]", "Crank speed over the cycle", RPM
     )
     if fig is not None:
         ax = fig.axes[0]
         ax.axhline(
-            float(engine.operating.speed) / _RPM, color="C3", lw=0.8, ls="--", label="set speed"
+            float(engine.operating.speed) / RPM, color="C3", lw=0.8, ls="--", label="set speed"
         )
         ax.legend(fontsize=8)
     return fig
@@ -201,14 +201,14 @@ def flywheel_nodding(result, engine) -> Figure | None:
     if not _has(result, "flywheel_nodding_velocity"):
         return None
     fig, (top, bottom) = _new(2, 1, size=(8.0, 7.0))
-    _lines(top, result, [("flywheel_nodding_velocity", "nodding velocity")], scale=_MM)
+    _lines(top, result, [("flywheel_nodding_velocity", "nodding velocity")], scale=MM)
     _strokes(top)
     top.set_ylabel("Velocity [mm/s]")
     top.set_title(f"Flywheel nodding velocity (cf. {_SEED}, Fig. 8)", pad=14)
     orders, amp = engine_order_spectrum(_ch(result, "flywheel_nodding_velocity"), cycles=1)
     keep = np.asarray(orders) <= 10.0
     bottom.set_axisbelow(True)
-    bottom.bar(np.asarray(orders)[keep], np.asarray(amp)[keep] / _MM, width=0.2, color="C0")
+    bottom.bar(np.asarray(orders)[keep], np.asarray(amp)[keep] / MM, width=0.2, color="C0")
     bottom.set_xticks(np.arange(0.0, 10.01, 0.5), minor=True)
     bottom.set_xticks(np.arange(0.0, 10.01, 1.0))
     bottom.set_xlim(0.0, 10.0)
@@ -223,7 +223,7 @@ def bearing_radial_velocity(result, engine) -> Figure | None:
     """Radial velocity of the journal centre in each main bearing (seed Fig. 11)."""
     items = [(f"bearing{i}_radial_velocity", f"bearing {i}") for i in (1, 2, 3)]
     title = f"Main bearing radial centre velocity (cf. {_SEED}, Fig. 11)"
-    return _line_figure(result, items, "Radial velocity [mm/s]", title, _MM)
+    return _line_figure(result, items, "Radial velocity [mm/s]", title, MM)
 
 
 def bearing_friction(result, engine) -> Figure | None:
@@ -245,8 +245,8 @@ def skirt_thrust(result, engine) -> Figure | None:
         result,
         ("skirt_thrust_film", "film thickness"),
         ("skirt_thrust_squeeze_velocity", "squeeze velocity"),
-        _UM,
-        _MM,
+        UM,
+        MM,
         "Film thickness [um]",
         "Squeeze velocity [mm/s]",
     )
@@ -289,7 +289,7 @@ def ring_film_friction(result, engine) -> Figure | None:
         result,
         ("ring_film", "minimum film"),
         ("ring_friction", "friction"),
-        _UM,
+        UM,
         1.0,
         "Minimum film thickness [um]",
         "Friction force [N]",
@@ -356,7 +356,7 @@ def piston_secondary(result, engine) -> Figure | None:
         result,
         ("piston_lateral", "lateral (+ toward thrust side)"),
         ("piston_tilt", "tilt"),
-        _UM,
+        UM,
         1e-3,
         "Lateral displacement [um]",
         "Tilt [mrad]",
@@ -373,13 +373,13 @@ def bearing_orbits(result, engine) -> Figure | None:
         return None
     fig, axes = _new(1, len(ids), size=(4.0 * len(ids), 4.2))
     axes = np.atleast_1d(axes)
-    c = float(np.max(np.asarray(engine.bearings.clearance))) / _UM
+    c = float(np.max(np.asarray(engine.bearings.clearance))) / UM
     circle = np.linspace(0.0, 2.0 * math.pi, 200)
     for ax, i in zip(axes, ids, strict=True):
         ax.plot(c * np.cos(circle), c * np.sin(circle), color="0.6", lw=0.8, label="clearance")
         ax.plot(
-            _ch(result, f"bearing{i}_x") / _UM,
-            _ch(result, f"bearing{i}_y") / _UM,
+            _ch(result, f"bearing{i}_x") / UM,
+            _ch(result, f"bearing{i}_y") / UM,
             lw=1.2,
             label="journal centre",
         )
@@ -437,7 +437,7 @@ def nodding_spectra(results, labels, max_order: float = 30.0) -> Figure:
     fig, ax = _new(1, 1, size=(8.0, 4.5))
     for k, (result, label) in enumerate(zip(results, labels, strict=True)):
         orders, amp = engine_order_spectrum(_ch(result, "flywheel_nodding_velocity"), cycles=1)
-        orders, amp = np.asarray(orders), np.asarray(amp) / _MM
+        orders, amp = np.asarray(orders), np.asarray(amp) / MM
         keep = (orders > 0.0) & (orders <= max_order)
         ax.semilogy(orders[keep], amp[keep], "o-", ms=2.5, lw=1.0, color=f"C{k}", label=label)
     ax.axvline(3.0, color="0.5", lw=0.8, ls="--")

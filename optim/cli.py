@@ -8,18 +8,16 @@ raises `UsageError` (exit code 2, one line) before anything is compiled.
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 import time
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
 
-from jaxengine.cli import UsageError, _check_out, _engine, _say
+import jaxengine as je
+from jaxengine.cli import UsageError, check_out_dir, engine_from_args, say
 
 from .problem import MODELS
-
-_RPM = 2.0 * math.pi / 60.0
 
 
 def _common(p, what: str) -> None:
@@ -33,7 +31,7 @@ def _common(p, what: str) -> None:
     )
 
 
-def _number(text: str, what: str) -> float:
+def _number(text: str, what: str) -> Decimal:
     try:
         x = Decimal(text.strip())
         if not x.is_finite():
@@ -53,14 +51,11 @@ def _split_config(items):
 
 def _base_engine(config):
     """The uncalibrated engine for checking input (no compilation)."""
-    from jaxengine import ConfigError, load
-    from jaxengine.design import presets
-
     if config is None:
-        return presets.ricardo_e6(calibrate=False)
+        return je.presets.ricardo_e6(calibrate=False)
     try:
-        return load(config, calibrate=False)
-    except ConfigError as exc:
+        return je.load(config, calibrate=False)
+    except je.ConfigError as exc:
         raise UsageError(str(exc)) from None
 
 
@@ -69,19 +64,25 @@ def _options(args, extra: dict) -> dict:
 
 
 def _key_range(item: str, what: str, parts: int):
-    """(design name, factor, [numbers in TOML units]) of KEY=A:B[:N]."""
-    from jaxengine.design.toml import ConfigError, design_param_from_key
-
+    """(design name, factor to SI, key, [numbers as written]) of KEY=A:B[:N]."""
     key, _, text = item.partition("=")
     try:
-        name, factor = design_param_from_key(key.strip())
-    except ConfigError as exc:
+        name, factor = je.design_param_from_key(key.strip())
+    except je.ConfigError as exc:
         raise UsageError(f"{what} {exc}") from None
     fields = text.split(":")
     if len(fields) != parts:
         form = "START:STOP:COUNT" if parts == 3 else "LOW:HIGH"
         raise UsageError(f"{what} {item!r}: write {key}={form}")
     return name, factor, key.strip(), fields
+
+
+def _in_toml_units(names, x) -> str:
+    """`crank_offset_mm=6, ...`: a design [SI] as the command line writes it."""
+    return ", ".join(
+        f"{je.design_key(n)}={v / je.design_param_unit(n)[1]:g}"
+        for n, v in zip(names, x, strict=True)
+    )
 
 
 # ---------------------------------------------------------------- sweep
@@ -108,21 +109,8 @@ def _add_sweep(sub) -> None:
     _common(p, "sweep.npz and sweep.png")
 
 
-def _run_sweep(args, extra: dict) -> int:
-    import numpy as np
-
-    from jaxengine import ConfigError
-    from jaxengine.design.toml import design_key
-
-    from . import plots
-    from .sweep import grid, latin_hypercube, sweep
-
-    out = Path(args.out).absolute()
-    _check_out(out)
-    config, ranges = _split_config(args.items)
-    if not ranges:
-        raise UsageError("sweep: give at least one range NAME=START:STOP:COUNT")
-    base = _base_engine(config)
+def _sweep_ranges(ranges) -> dict:
+    """name -> (start, stop, count) [SI] of the NAME=START:STOP:COUNT items."""
     parsed = {}
     for item in ranges:
         name, factor, key, (a, b, n) = _key_range(item, "sweep", 3)
@@ -136,6 +124,13 @@ def _run_sweep(args, extra: dict) -> int:
         if count < 1 or (count > 1 and not lo < hi):
             raise UsageError(f"sweep {item}: empty range; need START < STOP and COUNT >= 1")
         parsed[name] = (lo, hi, count)
+    return parsed
+
+
+def _sweep_designs(args, base, parsed: dict):
+    """The (N, len(parsed)) designs [SI]: the grid, or `--lhs` Latin-hypercube points."""
+    from .sweep import grid, latin_hypercube
+
     if args.chunk is not None and args.chunk < 1:
         raise UsageError(f"--chunk {args.chunk}: allowed --chunk >= 1")
     if args.lhs is not None and args.lhs < 1:
@@ -143,17 +138,41 @@ def _run_sweep(args, extra: dict) -> int:
     try:
         if args.lhs:
             box = {k: (lo, hi) for k, (lo, hi, _) in parsed.items()}
-            designs = latin_hypercube(base, box, args.lhs, args.seed)
-        else:
-            designs = grid(base, parsed)
-    except ConfigError as exc:
+            return latin_hypercube(base, box, args.lhs, args.seed)
+        return grid(base, parsed)
+    except je.ConfigError as exc:
         raise UsageError(f"sweep {exc}") from None
+
+
+def _report_sweep(data, names, designs, of: str, wall: float) -> None:
+    """Failed members and the best design on stdout."""
+    import numpy as np
+
+    failed = np.flatnonzero(~data["ok"])
+    print(f"sweep: {len(designs)} designs in {wall:.1f} s, {len(failed)} failed")
+    for i in failed:
+        print(f"  failed member {i}: {_in_toml_units(names, designs[i])}")
+    ok = data["ok"]
+    if ok.any():
+        i = np.flatnonzero(ok)[np.argmin(data[of][ok])]
+        print(f"best {of}: {data[of][i]:.6g} J/cycle at {_in_toml_units(names, designs[i])}")
+
+
+def _run_sweep(args, extra: dict) -> int:
+    from . import plots
+    from .sweep import sweep
+
+    out = Path(args.out).absolute()
+    check_out_dir(out)
+    config, ranges = _split_config(args.items)
+    if not ranges:
+        raise UsageError("sweep: give at least one range NAME=START:STOP:COUNT")
+    base = _base_engine(config)
+    parsed = _sweep_ranges(ranges)
+    designs = _sweep_designs(args, base, parsed)
     names = list(parsed)
-    try:
-        engine = _engine(config, {})
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
-    _say(f"sweeping {len(designs)} designs of {', '.join(map(design_key, names))} ...")
+    engine = engine_from_args(config, {})
+    say(f"sweeping {len(designs)} designs of {', '.join(map(je.design_key, names))} ...")
     start = time.perf_counter()
     data = sweep(
         engine,
@@ -166,28 +185,12 @@ def _run_sweep(args, extra: dict) -> int:
         progress=True,
     )
     wall = time.perf_counter() - start
-    from jaxengine.design.toml import DESIGN_PARAM_UNITS
-
-    factors = [DESIGN_PARAM_UNITS[n][1] for n in names]
-    labels = [design_key(n) for n in names]
+    factors = [je.design_param_unit(n)[1] for n in names]
     of = f"loss_{args.of}"
     if of not in data:
         of = "loss_total" if "loss_total" in data else next(k for k in data if k.startswith("loss"))
-    plots.sweep_figure(data, labels, factors, out, of)
-    failed = np.flatnonzero(~data["ok"])
-    print(f"sweep: {len(designs)} designs in {wall:.1f} s, {len(failed)} failed")
-    for i in failed:
-        where = ", ".join(
-            f"{lab}={x / f:g}" for lab, x, f in zip(labels, designs[i], factors, strict=True)
-        )
-        print(f"  failed member {i}: {where}")
-    ok = data["ok"]
-    if ok.any():
-        i = np.flatnonzero(ok)[np.argmin(data[of][ok])]
-        where = ", ".join(
-            f"{lab}={x / f:g}" for lab, x, f in zip(labels, designs[i], factors, strict=True)
-        )
-        print(f"best {of}: {data[of][i]:.6g} J/cycle at {where}")
+    plots.sweep_figure(data, [je.design_key(n) for n in names], factors, out, of)
+    _report_sweep(data, names, designs, of, wall)
     print(f"wrote {args.out}: sweep.npz, sweep.png")
     return 0
 
@@ -212,6 +215,25 @@ def _add_optimise(sub) -> None:
     )
     p.add_argument("--steps", type=int, default=40, metavar="N", help="most steps (default 40)")
     p.add_argument("--resume", action="store_true", help="continue the run in DIR")
+    _add_problem(p)
+    p.add_argument("--tol", type=float, default=1e-3, help="projected-gradient tolerance")
+    p.add_argument(
+        "--method",
+        choices=("quasi-newton", "adam"),
+        default="quasi-newton",
+        help="inner solver (default quasi-newton: monotone, with a line search)",
+    )
+    p.add_argument(
+        "--lr",
+        type=float,
+        default=0.1,
+        help="first step (quasi-newton) or Adam step, in unit-box variables (default 0.1)",
+    )
+    _common(p, "history.csv, optimum.toml and figures")
+
+
+def _add_problem(p) -> None:
+    """The optimise arguments that make its problem: box, constraints, objective, points."""
     p.add_argument(
         "--bound",
         action="append",
@@ -243,20 +265,6 @@ def _add_optimise(sub) -> None:
         metavar="RPM:NM[:WEIGHT]",
         help="duty-cycle operating point (speed rpm, load N m, weight); repeatable",
     )
-    p.add_argument("--tol", type=float, default=1e-3, help="projected-gradient tolerance")
-    p.add_argument(
-        "--method",
-        choices=("quasi-newton", "adam"),
-        default="quasi-newton",
-        help="inner solver (default quasi-newton: monotone, with a line search)",
-    )
-    p.add_argument(
-        "--lr",
-        type=float,
-        default=0.1,
-        help="first step (quasi-newton) or Adam step, in unit-box variables (default 0.1)",
-    )
-    _common(p, "history.csv, optimum.toml and figures")
 
 
 def _pairs(items, flag, lo_ok):
@@ -276,80 +284,123 @@ def _pairs(items, flag, lo_ok):
     return out
 
 
-def _run_optimise(args, extra: dict) -> int:
-    import numpy as np
+def _points(items, base) -> list:
+    """((speed rad/s, load torque N m), weight) of each --point RPM:NM[:WEIGHT]."""
+    rpm = je.design_param_unit("speed")[1]
+    points = []
+    for item in items:
+        fields = item.split(":")
+        if len(fields) not in (2, 3):
+            raise UsageError(f"--point {item!r}: write RPM:NM or RPM:NM:WEIGHT")
+        speed = float(_number(fields[0], "--point speed_rpm")) * rpm
+        load = float(_number(fields[1], "--point load_torque_nm"))
+        w = float(_number(fields[2], "--point weight")) if len(fields) == 3 else 1.0
+        try:
+            je.validate(je.with_params(base, speed=speed, load_torque=load))
+        except je.ConfigError as exc:
+            raise UsageError(f"--point {item}: {exc}") from None
+        if not w > 0:
+            raise UsageError(f"--point weight = {w:g}: allowed weight > 0")
+        points.append(((speed, load), w))
+    return points
 
-    from jaxengine import ConfigError, SimulationError, dump, with_params
-    from jaxengine.design.toml import design_key
-    from jaxengine.design.units import FIELDS
 
+def _spec(args, base):
+    """The optimisation problem of the arguments (`objectives.Spec`)."""
     from . import objectives as obj
-    from . import plots
-    from .optimise import Variables, optimise
 
-    out = Path(args.out).absolute()
-    _check_out(out)
+    points = _points(args.point, base)
+    try:
+        return obj.Spec(
+            objective=tuple(s.strip() for s in args.objective.split(",")),
+            measure="fmep" if args.fmep else "energy",
+            points=tuple(p for p, _ in points) or None,
+            weights=tuple(w for _, w in points) or None,
+            film_limits=_pairs(args.film_min, "--film-min", lambda v: v > 0),
+            asperity_limits=_pairs(args.asperity_max, "--asperity-max", lambda v: v > 0),
+            slap=not args.no_slap,
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _check_optimise_args(args) -> None:
     if args.steps < 1:
         raise UsageError(f"--steps {args.steps}: allowed --steps >= 1")
     if not args.tol > 0:
         raise UsageError(f"--tol {args.tol:g}: allowed --tol > 0")
     if not 0 < args.lr <= 1:
         raise UsageError(f"--lr {args.lr:g}: allowed 0 < --lr <= 1 (unit-box variables)")
-    names = [n.strip() for n in args.vary.split(",") if n.strip()]
-    base = _base_engine(args.config)
+
+
+def _bounds(items) -> dict:
+    """name -> (low, high) [SI] of the --bound NAME_UNIT=LOW:HIGH items."""
     bounds = {}
-    for item in args.bound:
+    for item in items:
         name, factor, key, (a, b) = _key_range(item, "--bound", 2)
         bounds[name] = (float(_number(a, key)) * factor, float(_number(b, key)) * factor)
-    objective = tuple(s.strip() for s in args.objective.split(","))
-    points = []
-    speed_f, load_f = FIELDS[("operating", "speed")], FIELDS[("operating", "load_torque")]
-    for item in args.point:
-        fields = item.split(":")
-        if len(fields) not in (2, 3):
-            raise UsageError(f"--point {item!r}: write RPM:NM or RPM:NM:WEIGHT")
-        rpm, nm = (
-            float(_number(fields[0], "--point speed_rpm")),
-            float(_number(fields[1], "--point load_torque_nm")),
-        )
-        w = float(_number(fields[2], "--point weight")) if len(fields) == 3 else 1.0
-        if not speed_f.in_range(rpm):
-            raise UsageError(f"--point speed_rpm = {rpm:g}: allowed {speed_f.allowed()}")
-        if not load_f.in_range(nm):
-            raise UsageError(f"--point load_torque_nm = {nm:g}: allowed {load_f.allowed()}")
-        if not w > 0:
-            raise UsageError(f"--point weight = {w:g}: allowed weight > 0")
-        points.append(((rpm * _RPM, nm), w))
-    try:
-        spec = obj.Spec(
-            objective=objective,
-            measure="fmep" if args.fmep else "energy",
-            points=tuple(p for p, _ in points) or None,
-            weights=tuple(w for _, w in points) or None,
-            film_limits=_pairs(args.film_min, "--film-min", lambda v: v > 0),
-            asperity_limits=_pairs(args.asperity_max, "--asperity-max", lambda v: v > 0),
-        )
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    return bounds
+
+
+def _print_step(k, n, row) -> None:
+    """One optimiser step on stderr (optimise's `progress`)."""
+    print(
+        f"step {k}/{n}: objective {row['objective']:.6g}  max g {row['max_violation']:+.3g}  "
+        f"|grad| {row['grad_norm']:.3g}  ({row['simulations']} simulations)",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
+def _report_optimise(res, engine, args) -> None:
+    """The optimum: optimum.toml and the figures into the output folder, a summary on stdout."""
+    from . import plots
+
+    out = Path(args.out).absolute()
+    best = je.with_params(engine, **res.x)
+    tmp = out / f".optimum.toml.{os.getpid()}.tmp"
+    je.dump(best, tmp)
+    os.replace(tmp, out / "optimum.toml")
+    plots.history_figures(res.history, out)
+    for s in res.skipped:
+        say(f"constraint {s} skipped: the model has no channel for it")
+    status = {
+        "converged": "converged",
+        "steps": f"stopped after {res.steps} steps",
+        "line search": f"stopped after {res.steps} steps: no descent left within the noise",
+    }[res.stop]
+    print(f"optimise: {status}; {'feasible' if res.feasible else 'NO feasible design found'}")
+    first = res.history[0]["objective"]
+    print(
+        f"  objective {res.objective:.6g} (start {first:.6g}, {100 * (res.objective / first - 1):+.2f} %)"
+    )
+    for n, x in res.x.items():
+        print(f"  {je.design_key(n)} = {x / je.design_param_unit(n)[1]:.6g}")
+    print(
+        f"wrote {args.out}: history.csv, state.npz, optimum.toml, optimise_history.png, design_trajectory.png"
+    )
+
+
+def _run_optimise(args, extra: dict) -> int:
+    import numpy as np
+
+    from .optimise import Variables, optimise
+
+    out = Path(args.out).absolute()
+    check_out_dir(out)
+    _check_optimise_args(args)
+    names = [n.strip() for n in args.vary.split(",") if n.strip()]
+    base = _base_engine(args.config)
+    bounds = _bounds(args.bound)
+    spec = _spec(args, base)
     try:
         Variables.make(base, names, bounds)  # every name and bound, before compiling
-        engine = _engine(args.config, {})
-    except ConfigError as exc:
+    except je.ConfigError as exc:
         raise UsageError(str(exc)) from None
-    if args.no_slap:
-        spec = obj.Spec(**{**spec.__dict__, "slap": False})
+    engine = engine_from_args(args.config, {})
     if args.resume and not (out / "state.npz").is_file():
-        _say(f"--resume: no state in {args.out}; starting afresh")
-    _say(f"optimising {', '.join(map(design_key, names))} (the first step compiles) ...")
-
-    def progress(k, n, row):
-        print(
-            f"step {k}/{n}: objective {row['objective']:.6g}  max g {row['max_violation']:+.3g}  "
-            f"|grad| {row['grad_norm']:.3g}  ({row['simulations']} simulations)",
-            file=sys.stderr,
-            flush=True,
-        )
-
+        say(f"--resume: no state in {args.out}; starting afresh")
+    say(f"optimising {', '.join(map(je.design_key, names))} (the first step compiles) ...")
     try:
         res = optimise(
             engine,
@@ -363,36 +414,13 @@ def _run_optimise(args, extra: dict) -> int:
             learning_rate=args.lr,
             out=out,
             resume=args.resume,
-            progress=progress,
+            progress=_print_step,
         )
-    except ConfigError as exc:
+    except je.ConfigError as exc:
         raise UsageError(str(exc)) from None
-    except SimulationError as exc:
+    except je.SimulationError as exc:
         raise UsageError(f"simulation failed: {str(exc).splitlines()[0]}") from None
-    best = with_params(engine, **res.x)
-    tmp = out / f".optimum.toml.{os.getpid()}.tmp"
-    dump(best, tmp)
-    os.replace(tmp, out / "optimum.toml")
-    plots.history_figures(res.history, out)
-    for s in res.skipped:
-        _say(f"constraint {s} skipped: the model has no channel for it")
-    status = {
-        "converged": "converged",
-        "steps": f"stopped after {res.steps} steps",
-        "line search": f"stopped after {res.steps} steps: no descent left within the noise",
-    }[res.stop]
-    print(f"optimise: {status}; {'feasible' if res.feasible else 'NO feasible design found'}")
-    first = res.history[0]["objective"]
-    print(
-        f"  objective {res.objective:.6g} (start {first:.6g}, {100 * (res.objective / first - 1):+.2f} %)"
-    )
-    for n, x in res.x.items():
-        from jaxengine.design.toml import DESIGN_PARAM_UNITS
-
-        print(f"  {design_key(n)} = {x / DESIGN_PARAM_UNITS[n][1]:.6g}")
-    print(
-        f"wrote {args.out}: history.csv, state.npz, optimum.toml, optimise_history.png, design_trajectory.png"
-    )
+    _report_optimise(res, engine, args)
     return 0 if np.isfinite(res.objective) else 1
 
 
@@ -413,25 +441,20 @@ def _add_sensitivity(sub) -> None:
 
 
 def _run_sensitivity(args, extra: dict) -> int:
-    from jaxengine import ConfigError, SimulationError
-
     from . import plots
     from .objectives import CONJUNCTIONS
     from .sensitivity import column_labels, sensitivity_table, write_csv
 
     out = Path(args.out).absolute()
-    _check_out(out)
+    check_out_dir(out)
     if args.of not in CONJUNCTIONS + ("total",):
         raise UsageError(f"--of {args.of!r}: allowed {', '.join(CONJUNCTIONS + ('total',))}")
     _base_engine(args.config)
-    try:
-        engine = _engine(args.config, {})
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
-    _say("sensitivities: one simulation and its reverse pass (compiles first) ...")
+    engine = engine_from_args(args.config, {})
+    say("sensitivities: one simulation and its reverse pass (compiles first) ...")
     try:
         names, values, _, _, S = sensitivity_table(engine, options=_options(args, extra))
-    except SimulationError as exc:
+    except je.SimulationError as exc:
         raise UsageError(f"simulation failed: {str(exc).splitlines()[0]}") from None
     key = f"loss_{args.of}"
     if key not in names:

@@ -7,28 +7,29 @@ continues with the designs not done yet, nothing lost or run twice. Members whos
 simulation failed are kept, with `ok` False, and reported — never dropped.
 
 Parallel: the chunks are dealt out in rounds, one chunk to every local device
-(`jax.local_devices()`: GPUs, or CPU devices: `import jaxengine` makes one per core,
-`JAXENGINE_CPU_DEVICES`) of every process; the default chunk gives every device a share of a
-short sweep. Under `jax.distributed` (several processes, one per host or per GPU, all with
-the same number of local devices and the same arguments) each process runs its share of a
-round and the results are exchanged (`multihost_utils.process_allgather`), so every process
-returns the whole sweep and process 0 alone writes the file. Each chunk runs the
-single-device program on the same members whatever the number of devices or processes, so
-the results are bitwise those of the single-device sweep with the same chunk
-(tests/test_sharding.py).
+(`jax.local_devices()`: GPUs, or CPU devices: `je.configure_cpu()`, which the `jaxengine`
+command calls, makes one per core) of every process; the default chunk gives every device
+a share of a short sweep. Under `jax.distributed` (several processes, one per host or per
+GPU, all with the same number of local devices and the same arguments) each process runs
+its share of a round and the results are exchanged (`multihost_utils.process_allgather`),
+so every process returns the whole sweep and process 0 alone writes the file. Each chunk
+runs the single-device program on the same members whatever the number of devices or
+processes, so the results are bitwise those of the single-device sweep with the same
+chunk (tests/test_sharding.py).
 
 Where the devices of a round run at once: GPUs, whose programs are dispatched
 asynchronously, and CPU devices when the chunk program makes no batched LAPACK call.
-jaxengine's rigid models qualify: their solves go through `jaxengine.numerics.linalg`, which runs a
-batch's LU factorisations and triangular solves as XLA loops, and their cycle programs carry
-no host callbacks (jaxengine/_diffrax.py), so each call returns at once and two CPU devices
-run two chunks side by side. The elastic bodies' modal set-up calls LAPACK (eigh, Cholesky)
-on one matrix at a time when the swept parameters leave the bodies alone, which runs in the
-caller's thread, so those chunks run side by side too. A program with batched LAPACK calls
-(a sweep of an elastic body's own dimensions) runs its chunks one after the other on the
-first CPU device: two such calls at once block both workers of XLA's pool of one worker per
-core for good (docs/performance.md, "Sweeps on all cores of one process"; a pool larger than
-the cores, `NPROC`, prevents that but slows every single-design run 1.4-2x). One process per
+jaxengine's rigid models qualify: their solves go through `jaxengine.numerics.linalg`,
+which runs a batch's LU factorisations and triangular solves as XLA loops, and their
+cycle programs carry no host callbacks (jaxengine/numerics/diffrax_checks.py), so each
+call returns at once and two CPU devices run two chunks side by side. The elastic bodies'
+modal set-up calls LAPACK (eigh, Cholesky) on one matrix at a time when the swept
+parameters leave the bodies alone, which runs in the caller's thread, so those chunks
+run side by side too. A program with batched LAPACK calls (a sweep of an elastic body's
+own dimensions) runs its chunks one after the other on the first CPU device: two such
+calls at once block both workers of XLA's pool of one worker per core for good
+(docs/performance.md, "Sweeps on all cores of one process"; a pool larger than the
+cores, `NPROC`, prevents that but slows every single-design run 1.4-2x). One process per
 core under `jax.distributed` (README, with `JAXENGINE_CPU_DEVICES=1`) uses the cores as
 well.
 """
@@ -46,7 +47,6 @@ import jax
 import numpy as np
 
 import jaxengine as je
-from jaxengine.design.toml import ConfigError
 
 from .problem import as_numpy, check_bounds, check_names, quantities, simulate_design
 from .records import write_npz
@@ -66,7 +66,7 @@ def grid(engine: je.Engine, ranges: dict) -> np.ndarray:
     for name, (a, b, n) in ranges.items():
         n = int(n)
         if n < 1 or (n > 1 and not a < b) or (n == 1 and a != b and not a < b):
-            raise ConfigError(
+            raise je.ConfigError(
                 f"{name}: empty range {a:g}:{b:g}:{n}; need start < stop and count >= 1", name
             )
         if n == 1:
@@ -81,7 +81,7 @@ def latin_hypercube(engine: je.Engine, bounds: dict, n: int, seed: int = 0) -> n
     """`n` designs [SI] of a Latin hypercube in the box `bounds` (name -> (lo, hi) SI)."""
     check_names(list(bounds), engine)
     if n < 1:
-        raise ConfigError(f"latin hypercube of {n} designs: need at least 1")
+        raise je.ConfigError(f"latin hypercube of {n} designs: need at least 1")
     for name, (a, b) in bounds.items():
         check_bounds(engine, name, a, b)
     rng = np.random.default_rng(seed)
@@ -276,64 +276,32 @@ def sweep(
     names = check_names(names, engine)
     designs = np.atleast_2d(np.asarray(designs, dtype=np.float64))
     if designs.shape[1] != len(names) or designs.shape[0] == 0:
-        raise ConfigError(f"designs of shape {designs.shape} for {len(names)} parameter(s)")
+        raise je.ConfigError(f"designs of shape {designs.shape} for {len(names)} parameter(s)")
     n = designs.shape[0]
     devices = list(jax.local_devices() if devices is None else devices)
     processes, me = jax.process_count(), jax.process_index()
     static = (tuple(names), tuple(sorted(dict(options or {}).items())))
     chunk = _spread_chunk(n, static, engine, devices, processes) if chunk is None else int(chunk)
     path = None if out is None else Path(out) / SWEEP_FILE
-    done = np.zeros(n, dtype=bool)
-    values: dict[str, np.ndarray] = {}
+    done, values = np.zeros(n, dtype=bool), {}
     if resume and path is not None and path.is_file():
-        old = load_sweep(path)
-        if (
-            old["names"] != names
-            or old["designs"].shape != designs.shape
-            or not np.array_equal(old["designs"], designs)
-        ):
-            raise ConfigError(f"--resume: {path} holds another sweep; use a new --out")
-        done = old["done"].copy()
-        values = {
-            k: np.asarray(v, dtype=np.float64)
-            for k, v in old.items()
-            if k not in ("names", "designs", "done")
-        }
-        values["ok"] = old["ok"].astype(np.float64)
+        done, values = _resumed(path, names, designs)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
     pending = np.flatnonzero(~done)
-    blocks = [pending[s : s + chunk] for s in range(0, len(pending), chunk)]
-    if max_chunks is not None:
-        blocks = blocks[:max_chunks]
-    writer = path is not None and me == 0
-    bar = None
-    if progress and me == 0:
-        from tqdm import tqdm
-
-        bar = tqdm(total=n, initial=int(done.sum()), unit="design", desc="sweep")
+    blocks = [pending[s : s + chunk] for s in range(0, len(pending), chunk)][:max_chunks]
+    bar = _progress_bar(n, int(done.sum())) if progress and me == 0 else None
     per_round = processes * len(devices)
     for start in range(0, len(blocks), per_round):
         round_blocks = blocks[start : start + per_round]
-        mine = round_blocks[me * len(devices) : (me + 1) * len(devices)]
-        # a process left without a block in the last round reruns one (discarded), so
-        # that it knows the quantities' names and joins the gather with the same shape
-        local = _run_round(static, engine, designs, mine or round_blocks[:1], chunk, devices)
-        if processes > 1:
-            keys = sorted(local[0])
-            if not mine:
-                local = [None] * len(devices)
-            table = _gather(local, keys, chunk).reshape(-1, chunk, len(keys))
-            results = [dict(zip(keys, np.moveaxis(t, -1, 0), strict=True)) for t in table]
-        else:
-            results = local
+        results = _round_results(static, engine, designs, round_blocks, chunk, devices)
         for rows, q in zip(round_blocks, results, strict=False):
             for k, v in q.items():
                 if k not in values:
                     values[k] = np.full(n, np.nan)
                 values[k][rows] = v[: len(rows)]
             done[rows] = True
-        if writer:
+        if path is not None and me == 0:
             _save(path, names, designs, done, values)
         if bar is not None:
             bar.update(sum(len(rows) for rows in round_blocks))
@@ -342,3 +310,44 @@ def sweep(
     result = {"names": names, "designs": designs, "done": done, **values}
     result["ok"] = values.get("ok", np.zeros(n)) > 0.5
     return result
+
+
+def _resumed(path: Path, names, designs) -> tuple[np.ndarray, dict]:
+    """(done, quantities so far) of the sweep file at `path`, which must hold the same
+    names and designs (ConfigError otherwise)."""
+    old = load_sweep(path)
+    if (
+        old["names"] != names
+        or old["designs"].shape != designs.shape
+        or not np.array_equal(old["designs"], designs)
+    ):
+        raise je.ConfigError(f"--resume: {path} holds another sweep; use a new --out")
+    values = {
+        k: np.asarray(v, dtype=np.float64)
+        for k, v in old.items()
+        if k not in ("names", "designs", "done")
+    }
+    values["ok"] = old["ok"].astype(np.float64)
+    return old["done"].copy(), values
+
+
+def _progress_bar(total: int, initial: int):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="design", desc="sweep")
+
+
+def _round_results(static, engine, designs, round_blocks, chunk, devices) -> list[dict]:
+    """The quantities of every block of one round (all processes'), in block order."""
+    processes, me = jax.process_count(), jax.process_index()
+    mine = round_blocks[me * len(devices) : (me + 1) * len(devices)]
+    # a process left without a block in the last round reruns one (discarded), so
+    # that it knows the quantities' names and joins the gather with the same shape
+    local = _run_round(static, engine, designs, mine or round_blocks[:1], chunk, devices)
+    if processes == 1:
+        return local
+    keys = sorted(local[0])
+    if not mine:
+        local = [None] * len(devices)
+    table = _gather(local, keys, chunk).reshape(-1, chunk, len(keys))
+    return [dict(zip(keys, np.moveaxis(t, -1, 0), strict=True)) for t in table]

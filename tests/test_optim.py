@@ -2,7 +2,7 @@
 
 The ring-only model (rigid crank train with the compression-ring film, one transient cycle)
 keeps every compiled program small; the coupled model is the experiments' business. The
-programs each compile once per session (module-level jits in optim, shared settings here).
+programs each compile once per test run (module-level jits in optim, shared settings here).
 """
 
 from __future__ import annotations
@@ -267,7 +267,6 @@ def test_duty_cycle_gradient_vmapped_over_speeds_matches_single_points(engine):
 
 
 def test_beam_dimensions_are_design_variables_only_of_an_elastic_body(engine):
-    from jaxengine.design.toml import ConfigError
     from optim.optimise import Variables
 
     elastic = je.presets.ricardo_e6(calibrate=False, elastic_rod=True)
@@ -276,7 +275,7 @@ def test_beam_dimensions_are_design_variables_only_of_an_elastic_body(engine):
     assert "crank_web_thickness" not in je.design_params(elastic)
     variables = Variables.make(elastic, ["rod_width"])
     assert variables.lo[0] < 13e-3 < variables.hi[0]
-    with pytest.raises(ConfigError, match="needs an elastic connecting_rod"):
+    with pytest.raises(je.ConfigError, match="needs an elastic connecting_rod"):
         Variables.make(engine, ["rod_width"])
     with pytest.raises(KeyError, match="^unknown design parameter 'rod_widht'"):
         je.get_param(elastic, "rod_widht")  # a failed name lookup is also a KeyError

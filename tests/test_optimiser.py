@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 import jaxengine as je
-from jaxengine.design.toml import ConfigError
 from optim import objectives as obj
 from optim.optimise import optimise, read_history
 from optim.pipeline import Pipeline
@@ -133,6 +132,6 @@ def test_resumes_exactly(engine, tmp_path):
     ],
 )
 def test_bad_settings_one_line_error(engine, kw, words):
-    with pytest.raises(ConfigError) as err:
+    with pytest.raises(je.ConfigError) as err:
         _run(engine, **kw)
     assert all(w in str(err.value) for w in words) and "\n" not in str(err.value)

@@ -43,6 +43,7 @@ __all__ = [
     "ConfigError",
     "design_key",
     "design_param_from_key",
+    "design_param_unit",
     "dump",
     "dumps",
     "load",
@@ -345,6 +346,24 @@ def design_key(name: str) -> str:
     """The CLI / sweep key of a design parameter: `crank_offset` -> `crank_offset_mm`."""
     suffix = DESIGN_PARAM_UNITS[name][0]
     return f"{name}_{suffix}" if suffix else name
+
+
+def design_param_unit(name: str) -> tuple[str, float]:
+    """(TOML unit suffix, SI size of one such unit) of a design parameter:
+    `crank_offset` -> `("mm", 1e-3)`, `speed` -> `("rpm", 2 pi / 60)`; a dimensionless
+    parameter has suffix "" and factor 1. A value in TOML units is `si / factor`.
+
+    Raises:
+        ConfigError: `name` is not a design parameter (`DESIGN_PARAMS` or
+            `ELASTIC_DESIGN_PARAMS`).
+    """
+    if name not in DESIGN_PARAM_UNITS:
+        known = ", ".join(DESIGN_PARAM_UNITS)
+        raise ConfigError(
+            f"{name!r}: unknown design parameter{_hint(name, DESIGN_PARAM_UNITS)}; known: {known}",
+            name,
+        )
+    return DESIGN_PARAM_UNITS[name]
 
 
 def design_param_from_key(key: str) -> tuple[str, float]:
