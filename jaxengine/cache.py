@@ -3,8 +3,8 @@
 A first `simulate` compiles for several seconds to tens of seconds; with the on-disk cache
 a second `jaxengine simulate` in a new process loads the compiled programs instead (JAX
 skips programs with host callbacks, which is why jaxengine traces diffrax's argument
-checks without them: `jaxengine.numerics.diffrax_checks`). Measured in docs/performance.md, "The
-persistent compilation cache (session 29)".
+checks without them: `jaxengine.numerics.diffrax_checks`). The time it saves is measured
+by benchmarks/cache.py (docs/performance.md).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The cycle programs carry no host callbacks, so JAX's persistent compilation cache keeps
-them and a new process loads them instead of compiling (jaxengine/_diffrax.py).
+them and a new process loads them instead of compiling (jaxengine/numerics/diffrax_checks.py).
 
 Independent checks: the lowered program's text (a host callback is a custom call whose
 target names it), equinox's own setting restored after a solve, and a second process
@@ -37,6 +37,24 @@ def test_cycle_program_has_no_host_callbacks(engine, foundation):
         text = jax.jit(f).lower(0.0).as_text()
         assert "stablehlo.while" in text  # the solve is in the program
         assert "callback" not in text
+
+
+def test_equinox_keeps_its_mode_where_we_set_it():
+    # diffrax_checks writes equinox's private module global `equinox._errors.EQX_ON_ERROR`
+    # (the one upstream name jaxengine relies on): it must still exist and still decide
+    # how a check is traced. If this fails, equinox has moved it: update the adapter.
+    assert _diffrax._equinox_errors is not None, "equinox._errors is gone"
+    assert getattr(_diffrax._equinox_errors, "EQX_ON_ERROR", None) == "raise", (
+        "equinox._errors.EQX_ON_ERROR is gone or no longer defaults to 'raise'"
+    )
+
+    def lowered(message):  # equinox caches a check's trace by its message, so one each
+        return jax.jit(lambda x: eqx.error_if(x, x < 0, message)).lower(1.0).as_text()
+
+    assert "callback" in lowered("negative, raised")
+    with _diffrax.checks_as_nans():
+        text = lowered("negative, as nan")
+    assert "callback" not in text, "EQX_ON_ERROR='nan' no longer traces checks without callbacks"
 
 
 def test_a_users_check_still_raises(engine):

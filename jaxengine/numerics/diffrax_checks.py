@@ -8,16 +8,17 @@ A program with a host callback is not stored by JAX's persistent compilation cac
 and XLA's CPU backend returns from it only when it is done. With the checks traced as
 NaN substitutions instead (`EQX_ON_ERROR=nan`, equinox's own option for this) both go:
 a new process loads the cycle programs from the cache instead of compiling them again
-(docs/performance.md, "The persistent compilation cache (session 29)").
+(benchmarks/cache.py measures it).
 
 jaxengine builds its save grids inside [t0, t1] and increasing by construction and reads
 diffrax's result codes itself (`throw=False`), so for its solves the checks never fire
 and NaNs in place of an exception lose nothing. The switch applies only while jaxengine
 traces its own solves; a user's `EQX_ON_ERROR` other than the default `raise`
 (`breakpoint`, `off`, `nan`) is left as it is. equinox reads the setting from the module
-global `equinox._errors.EQX_ON_ERROR` when a check is traced; if a later equinox moves it,
-nothing breaks (the checks stay callbacks, the cache then misses) and
-tests/test_cache.py::test_cycle_program_has_no_host_callbacks fails to say so.
+global `equinox._errors.EQX_ON_ERROR` when a check is traced: a private name, read and
+written only here. If a later equinox moves it, nothing breaks (the checks stay callbacks,
+the cache then misses) and tests/test_cache.py::test_equinox_keeps_its_mode_where_we_set_it
+fails to say so.
 """
 
 from __future__ import annotations
