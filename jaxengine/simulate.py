@@ -86,6 +86,10 @@ def _options(given: dict, cycles, old: dict) -> dict:
     """The option objects of one call: those given, else the deprecated keyword form's
     (one DeprecationWarning), else the defaults; a one-line ValueError for a wrong type
     or an option given both ways."""
+    for family in ("solver", "adjoint"):  # solver="ros34pw2", adjoint="discrete": the old form
+        if isinstance(given[family], str):
+            old = {**old, family: given[family]}
+            given = {**given, family: None}
     if cycles is not None and given["run"] is not None:
         raise ValueError(f"cycles={cycles} and run=: give one (run=Transient(cycles={cycles}))")
     _deprecated(old, stacklevel=3)  # the caller of simulate

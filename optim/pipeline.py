@@ -22,7 +22,17 @@ import numpy as np
 
 import jaxengine as je
 
-from .problem import DEFAULT_OPTIONS, as_numpy, point_quantities_from
+from .problem import DEFAULT_OPTIONS, as_numpy, is_periodic, point_quantities_from
+
+# keywords of `je.simulate`'s deprecated form that describe the model
+_MODEL_KEYWORDS = (
+    "drive",
+    "secondary_motion",
+    "journal_motion",
+    "conjunctions",
+    "skirt_friction_moment",
+    "elastic",
+)
 
 
 def design_vector(engine: je.Engine) -> np.ndarray:
@@ -88,8 +98,9 @@ class Pipeline:
         self.continuation = continuation
         self.starts = self.previous_starts = None
         run = {**DEFAULT_OPTIONS, **self.options}  # what simulate_design passes
-        if run.get("cycles") is None:  # periodic
-            n_z = je.orbit_start_size(engine, **run)
+        if is_periodic(run):
+            flags = {k: run[k] for k in _MODEL_KEYWORDS if k in run}
+            n_z = je.orbit_start_size(engine, run.get("model"), **flags)
             shape = (n_z,) if self.points is None else (self.points.shape[0], n_z)
             self.starts = self.previous_starts = np.full(shape, np.nan)
 

@@ -1,8 +1,9 @@
 """The design problem: one simulation entry point, design variables, reported quantities.
 
-Every simulation in `optim` goes through `simulate_design`, so the model (foundation,
-ring-only, coupled) and its numerics are one setting: a dict of `jaxengine.simulate`
-keyword arguments merged over `DEFAULT_OPTIONS`.
+Every simulation in `optim` goes through `simulate_design`, so the model (ring-only,
+coupled) and its numerics are one setting: a dict of `jaxengine.simulate` keyword
+arguments (`model=je.Model(...)`, `solver=je.Rodas4(...)`, `run=...` or `cycles=N`)
+merged over `DEFAULT_OPTIONS`.
 
 Quantities are SI: losses in J per cycle, FMEP in Pa, film ratios h/sigma (-), asperity
 loads in N, slap energy in J. Quantities whose channels the chosen model does not produce
@@ -11,6 +12,7 @@ are simply absent (the ring-only model has no skirt or bearing channels).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -18,25 +20,19 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxengine as je
-from jaxengine.design.toml import DESIGN_PARAM_UNITS, ConfigError, design_key
-from jaxengine.physics.kinematics import displacement_volume
 
 from .objectives import CONJUNCTIONS
 
-DEFAULT_OPTIONS: dict = dict(
-    secondary_motion=True, journal_motion=True, conjunctions=True, throw=False
-)
-"""The package's model: the coupled tribo-dynamic model, periodic steady state."""
+DEFAULT_OPTIONS: dict = dict(throw=False)
+"""Over `je.simulate`'s defaults (the coupled tribo-dynamic model, its periodic steady
+state, Rodas4 at 1e-6): a failed run returns `ok` False rather than raising."""
 
 RING_ONLY: dict = dict(
-    secondary_motion=False,
-    journal_motion=False,
-    conjunctions=True,
+    model=je.Model(secondary_motion=False, journal_motion=False, conjunctions=True),
     cycles=1,
-    rtol=1e-6,
-    atol=1e-6,
 )
-"""A cheap model for development and tests: rigid crank train with the ring film only."""
+"""A cheap model for development and tests: rigid crank train with the ring film only,
+one transient cycle (`cycles`, so that dropping it gives the periodic run)."""
 
 MODELS: dict[str, dict] = {
     "coupled": {},
@@ -69,18 +65,11 @@ def scale_of(name: str, engine: je.Engine) -> tuple[float, str]:
     """(SI size of one engineering unit, its label) in which variable `name` is shown and
     scaled: offsets in mm, clearances in um, ring tension (and any parameter without a
     length unit) relative to the preset value."""
-    suffix, factor = DESIGN_PARAM_UNITS[name]
+    suffix, factor = je.design_param_unit(name)
     if suffix in ("mm", "um"):
         return factor, suffix
     ref = abs(float(je.get_param(engine, name)))
     return (ref if ref > 0 else factor), "rel"
-
-
-def _field_for(name: str):
-    from jaxengine.design.params import _PARAM_PATHS
-    from jaxengine.design.units import FIELDS
-
-    return FIELDS[_PARAM_PATHS[name]]
 
 
 def default_bounds(engine: je.Engine, name: str) -> tuple[float, float]:
@@ -105,7 +94,7 @@ def default_bounds(engine: je.Engine, name: str) -> tuple[float, float]:
 def _valid(engine: je.Engine, name: str, value: float) -> str | None:
     try:
         je.validate(je.with_params(engine, **{name: value}))
-    except ConfigError as exc:
+    except je.ConfigError as exc:
         return str(exc)
     return None
 
@@ -130,16 +119,16 @@ def check_bounds(engine: je.Engine, name: str, lo: float, hi: float) -> None:
     """Raise ConfigError (one line: key, value in its unit, allowed range) unless
     lo < hi and both ends are allowed designs (range and geometric limits, with the other
     parameters at the engine's values)."""
-    key = design_key(name)
-    factor = DESIGN_PARAM_UNITS[name][1]
+    key = je.design_key(name)
+    factor = je.design_param_unit(name)[1]
     if not (math.isfinite(lo) and math.isfinite(hi)) or not lo < hi:
-        raise ConfigError(
+        raise je.ConfigError(
             f"{key} = {lo / factor:g}:{hi / factor:g}: empty range; need low < high", key
         )
     for end in (lo, hi):
         problem = _valid(engine, name, end)
         if problem is not None:
-            raise ConfigError(f"bound {key} = {end / factor:g}: {problem}", key)
+            raise je.ConfigError(f"bound {key} = {end / factor:g}: {problem}", key)
 
 
 def check_names(names, engine: je.Engine | None = None) -> list[str]:
@@ -152,18 +141,18 @@ def check_names(names, engine: je.Engine | None = None) -> list[str]:
     usable = known if engine is None else je.design_params(engine)
     names = list(names)
     if not names:
-        raise ConfigError("no design parameter given; known: " + ", ".join(usable))
+        raise je.ConfigError("no design parameter given; known: " + ", ".join(usable))
     for n in names:
         if n not in known:
             close = difflib.get_close_matches(n, known, n=1)
             hint = f" (did you mean {close[0]}?)" if close else ""
-            raise ConfigError(
+            raise je.ConfigError(
                 f"{n!r}: unknown design parameter{hint}; known: {', '.join(usable)}", n
             )
         if n not in usable:
             je.get_param(engine, n)  # raises ParamNameError, a ConfigError naming n
     if len(set(names)) != len(names):
-        raise ConfigError(f"design parameter given twice in {','.join(names)}")
+        raise je.ConfigError(f"design parameter given twice in {','.join(names)}")
     return names
 
 
@@ -183,7 +172,7 @@ def quantities(result: je.Result, engine: je.Engine) -> dict[str, jax.Array]:
     radial clearance, smoothed over `SLAP_CLOSED_WIDTH` of it); and `ok`.
     """
     ch, losses = result.channels, result.losses
-    volume = displacement_volume(engine.geometry)
+    volume = je.displacement_volume(engine.geometry)
     out: dict[str, jax.Array] = {}
     for k in FRICTION_KEYS:
         if k in losses:
@@ -240,10 +229,7 @@ def point_quantities_from(engine, values: dict, options: dict | None, points=Non
     design = engine_at(engine, values)
 
     def one(e, start):
-        run = dict(options or {})
-        if start is not None:
-            run["start"] = start
-        result = simulate_design(e, run)
+        result = simulate_design(e, with_start(options, start))
         search = result.orbit_start, result.stats.get("periodic_iterations")
         return quantities(result, e), search
 
@@ -254,6 +240,22 @@ def point_quantities_from(engine, values: dict, options: dict | None, points=Non
         lambda sp, lt, st: one(je.with_params(design, speed=sp, load_torque=lt), st),
         in_axes=(0, 0, None if starts is None else 0),
     )(points[:, 0], points[:, 1], starts)
+
+
+def with_start(options: dict | None, start) -> dict:
+    """`options` with the periodic run's orbit search started from `start` (None: as
+    they are): `run=dataclasses.replace(run, start=start)` of their `je.Periodic`."""
+    options = dict(options or {})
+    if start is not None:
+        run = options.get("run") or je.Periodic()
+        options["run"] = dataclasses.replace(run, start=start)
+    return options
+
+
+def is_periodic(options: dict | None) -> bool:
+    """Whether `simulate_design` with these options runs the periodic steady state."""
+    options = options or {}
+    return options.get("cycles") is None and not isinstance(options.get("run"), je.Transient)
 
 
 def as_numpy(tree):

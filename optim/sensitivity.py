@@ -68,16 +68,3 @@ def write_csv(path, engine, names, values, S) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(buffer.getvalue())
     os.replace(tmp, path)
-
-
-def read_csv(path):
-    """(quantities, values, column labels, S) from a sensitivity.csv."""
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    head, body = rows[0], rows[1:]
-    return (
-        [r[0] for r in body],
-        np.array([float(r[1]) for r in body]),
-        head[2:],
-        np.array([[float(x) for x in r[2:]] for r in body]),
-    )

@@ -20,12 +20,9 @@ jax.config.update("jax_enable_x64", True)
 # (solver noise ~1e-10 relative), still ~0.3 s a periodic cycle of this 1-DOF model.
 # 360 output points (2 deg) resolve the gas-pressure peak and every engine order < 90.
 FOUNDATION = dict(
-    secondary_motion=False,
-    journal_motion=False,
-    conjunctions=False,
-    n_save=360,
-    rtol=1e-10,
-    atol=1e-10,
+    model=je.Model(secondary_motion=False, journal_motion=False, conjunctions=False),
+    solver=je.Rodas4(rtol=1e-10, atol=1e-10),
+    output=je.Output(n_save=360),
 )
 
 

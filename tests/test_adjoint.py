@@ -1,6 +1,8 @@
 """The discrete adjoint of ROS34PW2 (`jaxengine.numerics.adjoint`) against reverse mode through
 diffrax's loop and against central finite differences."""
 
+import re
+
 import diffrax
 import jax
 import jax.numpy as jnp
@@ -89,9 +91,13 @@ def test_discrete_adjoint_matches_central_differences():
 
 def test_discrete_adjoint_is_rejected_for_other_solvers():
     engine = je.presets.ricardo_e6()
-    with pytest.raises(ValueError, match="adjoint='discrete'"):
-        je.simulate(engine, cycles=1, adjoint="discrete")
-    with pytest.raises(ValueError, match="adjoint="):
+    discrete = "adjoint=DiscreteAdjoint(): allowed with solver=Ros34PW2(jacobian_age=1)"
+    for solver in (je.Rodas4(), je.Ros34PW2(jacobian_age=2)):
+        with pytest.raises(ValueError, match=re.escape(discrete)):
+            je.simulate(engine, cycles=1, solver=solver, adjoint=je.DiscreteAdjoint())
+    with pytest.raises(ValueError, match=re.escape(discrete)):  # periodic runs: implicit
+        je.simulate(engine, solver=je.Ros34PW2(), adjoint=je.DiscreteAdjoint())
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="adjoint="):
         je.simulate(engine, cycles=1, solver="ros34pw2", adjoint="backsolve")
 
 
@@ -103,15 +109,15 @@ def test_two_transient_cycles_by_discrete_adjoint(engine, foundation):
     adjoint's solve counts the crank angle from the cycle's start). Slow: ~56 s on two
     cores, the longest of README's test command before; one cycle's adjoint against
     reverse mode and central differences stays in it (above)."""
-    settings = {**foundation, "rtol": 1e-8, "atol": 1e-8, "cycles": 2, "solver": "ros34pw2"}
+    settings = {**foundation, "cycles": 2, "solver": je.Ros34PW2(rtol=1e-8, atol=1e-8)}
 
     def mean_speed(x, how):
         e = je.with_params(engine, compression_ratio=x)
         result = je.simulate(e, adjoint=how, **settings)
         return jnp.mean(result.channels["speed"])
 
-    ours = jax.grad(mean_speed)(8.5, "discrete")
-    theirs = jax.grad(mean_speed)(8.5, "checkpoint")
+    ours = jax.grad(mean_speed)(8.5, je.DiscreteAdjoint())
+    theirs = jax.grad(mean_speed)(8.5, je.CheckpointAdjoint())
     assert np.isfinite(float(ours)) and abs(float(ours)) > 0.0
     np.testing.assert_allclose(float(ours), float(theirs), rtol=1e-5)
 
@@ -125,13 +131,14 @@ def test_engine_gradient_by_discrete_adjoint_matches_checkpointed_reverse_mode()
 
     def total(offset, how):
         eng = je.with_params(engine, crank_offset=offset)
-        result = je.simulate(eng, cycles=1, solver="ros34pw2", adjoint=how, throw=False)
+        result = je.simulate(eng, cycles=1, solver=je.Ros34PW2(), adjoint=how, throw=False)
         return result.losses["total"]
 
     offset = je.get_param(engine, "crank_offset")
-    ours = jax.grad(lambda o: total(o, "discrete"))(offset)
-    theirs = jax.grad(lambda o: total(o, "checkpoint"))(offset)
+    discrete, checkpoint = je.DiscreteAdjoint(), je.CheckpointAdjoint()
+    ours = jax.grad(lambda o: total(o, discrete))(offset)
+    theirs = jax.grad(lambda o: total(o, checkpoint))(offset)
     step = 1e-4
-    fd = (total(offset + step, "discrete") - total(offset - step, "discrete")) / (2 * step)
+    fd = (total(offset + step, discrete) - total(offset - step, discrete)) / (2 * step)
     assert float(ours) == pytest.approx(float(theirs), rel=2e-3)
     assert float(ours) == pytest.approx(float(fd), rel=2e-3)

@@ -19,8 +19,8 @@ def coupled():
 def test_energy_balance_with_friction(coupled):
     """gas - load - friction - squeeze-film work - dT - dV closes per cycle (issue: 0.2 %)."""
     _, result = coupled
-    L = {k: float(v) for k, v in result.losses.items()}
-    residual = float(energy_balance_residual(result.losses))
+    L = {k: float(v) for k, v in {**result.losses, **result.energy}.items()}
+    residual = float(energy_balance_residual(result))
     # the accumulators integrate the same powers the dynamics feel, at rtol 1e-6 on the
     # scaled state: far inside the 0.2 % the issue asks for (measured ~1e-8)
     assert abs(residual) < 2e-3 * L["gas_work"], L

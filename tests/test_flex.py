@@ -106,7 +106,7 @@ def test_friction_gradient_wrt_web_thickness_matches_central_differences(engine)
 
     def total(thickness):
         e = eqx.tree_at(lambda e: e.crankshaft.geometry.web_thickness, engine, thickness)
-        return je.simulate(e, cycles=1, rtol=1e-8, atol=1e-8).losses["total"]
+        return je.simulate(e, cycles=1, solver=je.Rodas4(rtol=1e-8, atol=1e-8)).losses["total"]
 
     t0 = float(engine.crankshaft.geometry.web_thickness)
     ad = float(jax.grad(total)(jnp.asarray(t0)))
@@ -136,11 +136,12 @@ def test_periodic_gradient_matches_central_differences(engine):
         return je.simulate(je.with_params(engine, **x), **numerics).losses["total"]
 
     at = {n: jnp.asarray(v) for n, v in x0.items()}
+    primal_tolerance = je.Periodic(tangents=je.SensitivityTangents(tol_ratio=1.0))
     slopes = {
         "default": jax.grad(total)(at),
-        "tangent_tol_ratio=1": jax.grad(lambda x: total(x, tangent_tol_ratio=1.0))(at),
+        "tol_ratio=1": jax.grad(lambda x: total(x, run=primal_tolerance))(at),
     }
-    tight = dict(rtol=1e-7, atol=1e-7, newton_tol=1e-7)
+    tight = dict(solver=je.Rodas4(rtol=1e-7, atol=1e-7), run=je.Periodic(newton_tol=1e-7))
     for n in names:
         up = float(total({**x0, n: x0[n] + steps[n]}, **tight))
         down = float(total({**x0, n: x0[n] - steps[n]}, **tight))

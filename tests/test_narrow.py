@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import jaxengine as je
+from jaxengine.numerics import cycle
 from jaxengine.numerics.solvers import rosenbrock as rodas
 from jaxengine.physics import narrow
 from jaxengine.physics.multibody import Mechanism
@@ -81,15 +82,15 @@ def test_coupled_model_jacobian_equals_forward_mode():
     jax.jacfwd of the same field."""
     engine = je.presets.ricardo_e6()
     mechanism = Mechanism(secondary_motion=True, journal_motion=True, conjunctions=True)
-    mdl, layout = simulate.setup(engine, mechanism, "dynamometer")
+    mdl, layout = cycle.setup(engine, mechanism, "dynamometer")
     # the rest state moved off its symmetric zeros (scaled states: ~0.1 of each scale)
     kick = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (layout.n_periodic,))
-    y0 = simulate.initial_state(engine, layout).at[1 : 1 + layout.n_periodic].add(kick)
+    y0 = cycle.initial_state(engine, layout).at[1 : 1 + layout.n_periodic].add(kick)
     args = (engine, mdl, layout)
-    t0 = float(simulate.cycle_start(engine)) + 1.0
+    t0 = float(cycle.cycle_start(engine)) + 1.0
 
     def field(t, y):
-        return simulate.vector_field(t, y, args)
+        return cycle.vector_field(t, y, args)
 
     active = tuple(range(1 + layout.n_periodic))
     _, jac, f_t = jax.jit(lambda t, y: rodas.linearise(field, t, y, active))(t0, y0)

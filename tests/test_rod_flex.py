@@ -175,7 +175,7 @@ def test_first_bending_frequency_gradient_wrt_rod_width_matches_central_differen
 def test_model_requires_the_engines_rod(engine):
     mech = Mechanism(**COUPLED, elastic_rod=True, rod_modes=5)
     with pytest.raises(ValueError, match="rod_modes"):
-        forces.make_model(engine, mech)
+        forces.prepare(engine, mech)
 
 
 @pytest.mark.slow
@@ -185,13 +185,14 @@ def test_gradient_of_the_rods_response_wrt_shank_width_matches_central_differenc
     differences (Richardson-extrapolated from 1 % and 2 % steps)."""
     engine = je.presets.ricardo_e6(elastic_rod=True)
     options = dict(
-        secondary_motion=False, journal_motion=False, conjunctions=True, cycles=1, throw=False
+        model=je.Model(secondary_motion=False, journal_motion=False, conjunctions=True),
+        solver=je.Rodas4(rtol=1e-8, atol=1e-8),
+        cycles=1,
+        throw=False,
     )
 
     def response(width):
-        result = je.simulate(
-            je.with_params(engine, rod_width=width), rtol=1e-8, atol=1e-8, **options
-        )
+        result = je.simulate(je.with_params(engine, rod_width=width), **options)
         return jnp.mean(result.channels["rod_stretch"] ** 2) * 1e12  # um^2
 
     value = jax.jit(response)

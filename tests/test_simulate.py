@@ -26,11 +26,11 @@ from jaxengine.physics.multibody import Mechanism
 CYCLE = 4.0 * math.pi
 
 
-def balance_residual(losses):
+def balance_residual(energy):
     """(gas work - load work - kinetic and potential energy change) / gas work."""
-    lhs = losses["gas_work"] - losses["load_work"]
-    rhs = losses["kinetic_energy_change"] + losses["potential_energy_change"]
-    return float(abs(lhs - rhs) / losses["gas_work"])
+    lhs = energy["gas_work"] - energy["load_work"]
+    rhs = energy["kinetic_energy_change"] + energy["potential_energy_change"]
+    return float(abs(lhs - rhs) / energy["gas_work"])
 
 
 def test_periodic_energy_balance(periodic):
@@ -39,11 +39,11 @@ def test_periodic_energy_balance(periodic):
     # two sides are accumulated in the same ODE at rtol 1e-10 on a 500 J scale; what is
     # left is the closed-loop energy error of the solver (measured 1.5e-10). 1e-4 is the
     # specification (a missing inertia or gas-force term would show at >1e-2).
-    assert balance_residual(periodic.losses) < 1e-4
+    assert balance_residual(periodic.energy) < 1e-4
     # On the periodic orbit the mechanism's energy returns: the change is the periodicity
     # residual times ~2 T ~ 3e4 J; the residual is at most the shooting tolerance 1e-9,
     # so < 1e-4 J (measured 1.1e-7 J at a residual of 3.9e-12).
-    assert abs(float(periodic.losses["kinetic_energy_change"])) < 1e-4
+    assert abs(float(periodic.energy["kinetic_energy_change"])) < 1e-4
 
 
 def test_transient_energy_balance(transient2):
@@ -51,8 +51,8 @@ def test_transient_energy_balance(transient2):
     # From rest the flywheel speeds up: the kinetic-energy change is a real term here
     # (~18 J). Same solver-error argument and specification as the periodic balance
     # (measured 1.2e-9).
-    assert float(transient2.losses["kinetic_energy_change"]) > 1.0
-    assert balance_residual(transient2.losses) < 1e-4
+    assert float(transient2.energy["kinetic_energy_change"]) > 1.0
+    assert balance_residual(transient2.energy) < 1e-4
 
 
 def test_motored_cycle_is_polytropic(engine, foundation):
@@ -75,11 +75,11 @@ def test_motored_cycle_is_polytropic(engine, foundation):
         invariant[0], c.intake_pressure * np.max(volume) ** c.polytropic_index, rtol=1e-2
     )  # ~p_IVC V_BDC^n (the grid stops 10 deg short of BDC: V within 1 %)
     # Motored, the cycle's net work is negative (pumping loop): the dynamometer drives.
-    assert float(result.losses["gas_work"]) < 0
+    assert float(result.energy["gas_work"]) < 0
 
 
 def test_steady_brake_torque(engine, periodic):
-    torque = float(periodic.losses["load_work"]) / CYCLE
+    torque = float(periodic.energy["load_work"]) / CYCLE
     # The preset's heat release is calibrated so the table's p dV integral is 4 pi x
     # 40 N m; the simulation integrates the same gas force through the dynamics. They
     # differ by quadrature (Simpson on 0.25 deg vs the ODE, measured 1e-8 relative) and
@@ -92,7 +92,7 @@ def test_dynamometer_mean_speed(engine, periodic):
     and the channel mean over the uniform crank-angle grid is that integral / 4 pi."""
     op = engine.operating
     mean = float(jnp.mean(periodic.channels["speed"]))
-    expected = op.speed + (periodic.losses["load_work"] - CYCLE * op.load_torque) / (
+    expected = op.speed + (periodic.energy["load_work"] - CYCLE * op.load_torque) / (
         CYCLE * op.governor_gain
     )
     # The grid mean of a smooth periodic function is spectrally accurate (engine orders
@@ -127,9 +127,7 @@ def mean_speed_differences(engine, foundation):
     = 1e-12 (delta ~100x smaller, the method is 5th order): noise ~3e-7, truncation (length
     scale l + r = 0.3 m) ~1e-8. Compression ratio: f' = 0.19 rad/s, h = 0.1, noise ~1e-8
     and truncation ~1e-7 relative."""
-    reference = _mean_speed(
-        engine, {**foundation, "solver": "kvaerno5", "rtol": 1e-12, "atol": 1e-12}
-    )
+    reference = _mean_speed(engine, {**foundation, "solver": je.Kvaerno5(rtol=1e-12, atol=1e-12)})
     out = []
     for i, h in enumerate(_GRADIENT_STEPS):
         d = np.zeros(2)
@@ -144,7 +142,9 @@ def mean_speed_differences(engine, foundation):
 # newton_tol 1e-11), on a one-cycle transient to 9e-7: not tested here. ROS34PW2 takes its
 # derivative with the Jacobian held constant (a W-method of the variational equation).
 @pytest.mark.slow
-@pytest.mark.parametrize("solver", ["kvaerno5", "ros34pw2"])
+@pytest.mark.parametrize(
+    "solver", [je.Kvaerno5(rtol=1e-10, atol=1e-10), je.Ros34PW2(rtol=1e-10, atol=1e-10)]
+)
 def test_gradient_matches_finite_differences(engine, foundation, mean_speed_differences, solver):
     """d(cycle-mean speed)/d(crank_offset, compression_ratio) of the periodic orbit.
 
@@ -170,12 +170,12 @@ def test_vmap_equals_separate_calls(engine, foundation):
     # fixtures' rtol 1e-10 they were measured at up to 1e-8 (speed) and 5.5e-9 (gas
     # work); at rtol = atol = 1e-12 (the reference settings of the gradient test, whose
     # compile this reuses) at most 3.4e-10. 1e-9 is the specification.
-    settings = {**foundation, "rtol": 1e-12, "atol": 1e-12}
+    settings = {**foundation, "solver": je.Rodas4(rtol=1e-12, atol=1e-12)}
     offsets = jnp.linspace(0.0, 12e-3, 8)
 
     def run(x):
         r = je.simulate(je.with_params(engine, crank_offset=x), **settings)
-        return r.losses["gas_work"], r.losses["load_work"], r.channels["speed"]
+        return r.energy["gas_work"], r.energy["load_work"], r.channels["speed"]
 
     batched = jax.vmap(run)(offsets)
     for k, x in enumerate(offsets):
@@ -194,11 +194,15 @@ def test_save_writes_channels_and_summary(periodic, tmp_path):
     assert set(summary["losses_J"]) == set(periodic.losses)
     for name, value in periodic.losses.items():
         assert summary["losses_J"][name] == float(value), name  # JSON keeps float64 exactly
+    assert set(summary["energy_J"]) == set(periodic.energy)
+    for name, value in periodic.energy.items():
+        assert summary["energy_J"][name] == float(value), name
     assert summary["ok"] is True
 
 
 def test_solver_failure(engine, foundation):
-    settings = {**foundation, "max_steps": 5}  # a cycle needs ~200 steps
+    # a cycle needs ~200 steps
+    settings = {**foundation, "solver": je.Rodas4(rtol=1e-10, atol=1e-10, max_steps=5)}
     with pytest.raises(je.SimulationError, match=r"crank angle -?\d+\.\d"):
         je.simulate(engine, cycles=1, **settings)
     result = je.simulate(engine, cycles=1, throw=False, **settings)
@@ -212,11 +216,11 @@ def test_solvers_agree(engine, foundation, periodic):
     """Rodas4 (the default) and Kvaerno5 + Newton integrate the same periodic orbit: the
     cycle's work to 1e-7 (measured 1.7e-8 at rtol 1e-10; Rodas4's gas work is within
     2e-11 of the calibrated 4 pi x load torque, Kvaerno5's within 1.7e-8)."""
-    kvaerno = je.simulate(engine, solver="kvaerno5", **foundation)
+    kvaerno = je.simulate(engine, **{**foundation, "solver": je.Kvaerno5(rtol=1e-10, atol=1e-10)})
     assert bool(kvaerno.ok), kvaerno.failure
     for key in ("gas_work", "load_work"):
-        rodas = float(periodic.losses[key])
-        assert abs(float(kvaerno.losses[key]) / rodas - 1) < 1e-7, key
+        rodas = float(periodic.energy[key])
+        assert abs(float(kvaerno.energy[key]) / rodas - 1) < 1e-7, key
     np.testing.assert_allclose(
         kvaerno.channels["speed"], periodic.channels["speed"], rtol=1e-7, atol=0
     )
@@ -225,28 +229,35 @@ def test_solvers_agree(engine, foundation, periodic):
 def test_rosenbrock_w_agrees(engine, foundation, periodic):
     """ROS34PW2 (Rosenbrock-W, order 3, its Jacobian kept two steps) and Rodas4 integrate
     the same periodic orbit."""
-    w = je.simulate(engine, solver="ros34pw2", jacobian_age=2, **foundation)
+    solver = je.Ros34PW2(rtol=1e-10, atol=1e-10, jacobian_age=2)
+    w = je.simulate(engine, **{**foundation, "solver": solver})
     assert bool(w.ok), w.failure
     for key in ("gas_work", "load_work"):
-        assert abs(float(w.losses[key]) / float(periodic.losses[key]) - 1) < 1e-7, key
+        assert abs(float(w.energy[key]) / float(periodic.energy[key]) - 1) < 1e-7, key
     np.testing.assert_allclose(w.channels["speed"], periodic.channels["speed"], rtol=1e-7)
 
 
-def test_bad_jacobian_age_is_rejected(engine, foundation):
-    with pytest.raises(ValueError, match="jacobian_age=0: allowed integers >= 1"):
-        je.simulate(engine, solver="ros34pw2", jacobian_age=0, **foundation)
-    with pytest.raises(ValueError, match="jacobian_age=2: only solver='ros34pw2'"):
-        je.simulate(engine, jacobian_age=2, **foundation)
+def test_bad_jacobian_age_is_rejected(engine):
+    with pytest.raises(ValueError, match="Ros34PW2.jacobian_age=0: allowed an integer >= 1"):
+        je.Ros34PW2(jacobian_age=0)
+    with (
+        pytest.warns(DeprecationWarning),
+        pytest.raises(ValueError, match="jacobian_age=2: only solver='ros34pw2'"),
+    ):
+        je.simulate(engine, jacobian_age=2)
 
 
-def test_bad_checkpoints_are_rejected(engine, foundation):
-    with pytest.raises(ValueError, match="checkpoints=0: allowed None or integers >= 1"):
-        je.simulate(engine, cycles=1, checkpoints=0, **foundation)
+def test_bad_checkpoints_are_rejected():
+    with pytest.raises(ValueError, match="checkpoints=0: allowed None or an integer >= 1"):
+        je.CheckpointAdjoint(checkpoints=0)
 
 
-def test_bad_tangent_pass_is_rejected(engine, foundation):
-    with pytest.raises(ValueError, match="tangent_pass='reverse': allowed"):
-        je.simulate(engine, tangent_pass="reverse", **foundation)
+def test_bad_tangent_pass_is_rejected(engine):
+    with (
+        pytest.warns(DeprecationWarning),
+        pytest.raises(ValueError, match="tangent_pass='reverse': allowed"),
+    ):
+        je.simulate(engine, tangent_pass="reverse")
 
 
 def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
@@ -255,32 +266,34 @@ def test_periodic_gradient_by_either_tangent_pass(engine, foundation):
     primal solver (Rodas4, its tangents at 1e-2 of the tolerance): two discretisations
     of the same derivative, the first with its tangents held to rtol / TANGENT_WEIGHT =
     1e-5 (2.6e-5 apart measured)."""
-    settings = {**foundation, "rtol": 1e-7, "atol": 1e-7}
+    settings = {**foundation, "solver": je.Rodas4(rtol=1e-7, atol=1e-7)}
 
-    def mean_speed(x, tangent_pass):
+    def mean_speed(x, tangents):
         e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
-        result = je.simulate(e, tangent_pass=tangent_pass, **settings)
+        result = je.simulate(e, run=je.Periodic(tangents=tangents), **settings)
         return jnp.mean(result.channels["speed"])
 
-    carried = jax.grad(mean_speed)(_GRADIENT_POINT, "sensitivity")
-    through = jax.grad(mean_speed)(_GRADIENT_POINT, "forward_mode")
+    carried = jax.grad(mean_speed)(_GRADIENT_POINT, je.SensitivityTangents())
+    through = jax.grad(mean_speed)(_GRADIENT_POINT, je.ForwardModeTangents())
     assert np.all(np.isfinite(carried)) and np.all(np.abs(carried) > 0.0)
     np.testing.assert_allclose(carried, through, rtol=1e-4)
 
 
 @pytest.mark.parametrize("ratio", [0.0, -1.0, float("inf"), "3", True])
-def test_bad_tangent_tol_ratio_is_rejected(engine, foundation, ratio):
-    with pytest.raises(ValueError, match="tangent_tol_ratio=.*: allowed None or a finite"):
-        je.simulate(engine, tangent_tol_ratio=ratio, **foundation)
+def test_bad_tangent_tol_ratio_is_rejected(ratio):
+    for kind in (je.SensitivityTangents, je.ForwardModeTangents):
+        with pytest.raises(ValueError, match=r"\.tol_ratio=.*: allowed None or a finite"):
+            kind(tol_ratio=ratio)
 
 
 def test_tangent_tol_ratio_sets_the_tangent_pass_tolerance(engine, foundation):
-    """`tangent_tol_ratio` reaches the periodic gradient's tangent pass: 10x its default
+    """`SensitivityTangents.tol_ratio` reaches the periodic gradient's tangent pass: 10x its default
     tolerance moves the slopes (a different step sequence) but not past 1e-3 of them."""
 
     def mean_speed(x, ratio):
         e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
-        result = je.simulate(e, tangent_tol_ratio=ratio, **foundation)
+        tangents = je.SensitivityTangents(tol_ratio=ratio)
+        result = je.simulate(e, run=je.Periodic(tangents=tangents), **foundation)
         return jnp.mean(result.channels["speed"])
 
     default = jax.grad(mean_speed)(_GRADIENT_POINT, None)
@@ -328,7 +341,7 @@ def _loops_outside_solves(jaxpr) -> int:
 def test_periodic_gradient_does_not_differentiate_the_orbit_search(engine, foundation):
     """`jax.grad` of a periodic run: the orbit search (Broyden's loop) runs in its own
     program on stop_gradient(engine), the one a forward run compiles, and the
-    differentiated `_periodic_cycle` holds the tangent pass (an ODE solve) but no search
+    differentiated `periodic_cycle` holds the tangent pass (an ODE solve) but no search
     loop of its own (`periodic.implicit_orbit`)."""
 
     def mean_speed(x):
@@ -338,10 +351,10 @@ def test_periodic_gradient_does_not_differentiate_the_orbit_search(engine, found
     jaxpr = jax.make_jaxpr(jax.grad(mean_speed))(_GRADIENT_POINT).jaxpr
     programs = [e for e in jaxpr.eqns if "name" in e.params]
     names = [e.params["name"] for e in programs]
-    assert names.count("_orbit_search") == 1
-    cycles = [e.params["jaxpr"].jaxpr for e in programs if e.params["name"] == "_periodic_cycle"]
+    assert names.count("orbit_search") == 1
+    cycles = [e.params["jaxpr"].jaxpr for e in programs if e.params["name"] == "periodic_cycle"]
     assert cycles and all(_loops_outside_solves(j) == 0 for j in cycles)
-    search = programs[names.index("_orbit_search")].params["jaxpr"].jaxpr
+    search = programs[names.index("orbit_search")].params["jaxpr"].jaxpr
     assert _loops_outside_solves(search) >= 1  # the count sees Broyden's loop
 
 
@@ -349,11 +362,12 @@ def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
     """jax.grad through a transient cycle (120 + 20 steps at rtol 1e-6): with 8 stored states
     most steps are recomputed several times, with the default (199) each once; same
     gradient."""
-    settings = {**foundation, "rtol": 1e-6, "atol": 1e-6, "cycles": 1}
+    settings = {**foundation, "solver": je.Rodas4(rtol=1e-6, atol=1e-6), "cycles": 1}
 
     def mean_speed(x, checkpoints):
         e = je.with_params(engine, compression_ratio=x)
-        result = je.simulate(e, checkpoints=checkpoints, **settings)
+        adjoint = je.CheckpointAdjoint(checkpoints=checkpoints)
+        result = je.simulate(e, adjoint=adjoint, **settings)
         return jnp.mean(result.channels["speed"])
 
     few = jax.grad(mean_speed)(8.5, 8)
@@ -364,27 +378,35 @@ def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
 
 
 def test_unknown_solver_is_rejected(engine, foundation):
-    with pytest.raises(ValueError, match="solver='euler': allowed"):
-        je.simulate(engine, solver="euler", **{**foundation})
+    with (
+        pytest.warns(DeprecationWarning),
+        pytest.raises(ValueError, match="solver='euler': allowed"),
+    ):
+        je.simulate(engine, solver="euler")
+    with pytest.raises(ValueError, match="solver=3: allowed Rodas4"):
+        je.simulate(engine, **{**foundation, "solver": 3})
 
 
 def test_zero_cycles_is_rejected(engine, foundation):
-    with pytest.raises(ValueError, match="cycles"):
+    with pytest.raises(ValueError, match="Transient.cycles=0: allowed an integer >= 1"):
         je.simulate(engine, cycles=0, **foundation)
 
 
 def test_prescribed_speed_drive(engine, foundation):
     """Prescribed speed: omega stays at the set speed exactly and the drive absorbs the gas
     work (no kinetic energy change over the cycle), with a torque that fluctuates."""
-    result = je.simulate(engine, cycles=1, drive="prescribed_speed", **foundation)
+    model = je.Model(
+        secondary_motion=False, journal_motion=False, conjunctions=False, prescribed_speed=True
+    )
+    result = je.simulate(engine, cycles=1, **{**foundation, "model": model})
     speed = result.channels["speed"]
     # omega is a state with zero derivative: exact up to round-off
     np.testing.assert_allclose(speed, engine.operating.speed, rtol=1e-13)
-    losses = result.losses
-    balance = losses["gas_work"] - losses["load_work"] - losses["kinetic_energy_change"]
+    energy = result.energy
+    balance = energy["gas_work"] - energy["load_work"] - energy["kinetic_energy_change"]
     # energy integrals at rtol 1e-10 on the scaled state (energy scale 4 pi x 40 N m)
-    assert abs(float(balance)) < 1e-6 * float(losses["gas_work"])
-    assert abs(float(losses["kinetic_energy_change"])) < 1e-9
+    assert abs(float(balance)) < 1e-6 * float(energy["gas_work"])
+    assert abs(float(energy["kinetic_energy_change"])) < 1e-9
 
 
 def _iterations(result):
@@ -392,9 +414,9 @@ def _iterations(result):
 
 
 def test_start_from_its_own_orbit_takes_one_cycle(engine, foundation, periodic):
-    """A periodic run started from its own orbit (`start=` a Result) evaluates F there
+    """A periodic run started from its own orbit (`Periodic(start=)` a Result) evaluates F there
     once, finds it below the shooting tolerance and keeps that cycle: the same orbit."""
-    again = je.simulate(engine, start=periodic, **foundation)
+    again = je.simulate(engine, run=je.Periodic(start=periodic), **foundation)
     assert bool(again.ok), again.failure
     assert _iterations(again) == 1 < _iterations(periodic)
     np.testing.assert_allclose(again.orbit_start, periodic.orbit_start, rtol=1e-9)
@@ -408,17 +430,17 @@ def test_start_from_a_nearby_design(engine, foundation, periodic):
     tolerance (newton_tol 1e-8 on the scaled state here), so the speeds agree to ~1e-8."""
     design = je.with_params(engine, load_torque=1.05 * float(engine.operating.load_torque))
     cold = je.simulate(design, **foundation)
-    warm = je.simulate(design, start=periodic.orbit_start, **foundation)
+    warm = je.simulate(design, run=je.Periodic(start=periodic.orbit_start), **foundation)
     assert bool(warm.ok), warm.failure
     assert _iterations(warm) < _iterations(cold)
     np.testing.assert_allclose(warm.channels["speed"], cold.channels["speed"], rtol=1e-7)
-    np.testing.assert_allclose(warm.losses["load_work"], cold.losses["load_work"], rtol=1e-7)
+    np.testing.assert_allclose(warm.energy["load_work"], cold.energy["load_work"], rtol=1e-7)
 
 
 def test_non_finite_start_searches_from_rest(engine, foundation, periodic):
     """A NaN start (what a failed run leaves) is a search from rest: the same cycles and
     orbit as no start, from the one program that also serves warm starts."""
-    cold = je.simulate(engine, start=jnp.full((1,), jnp.nan), **foundation)
+    cold = je.simulate(engine, run=je.Periodic(start=jnp.full((1,), jnp.nan)), **foundation)
     assert _iterations(cold) == _iterations(periodic)
     np.testing.assert_allclose(cold.channels["speed"], periodic.channels["speed"], rtol=1e-12)
 
@@ -426,8 +448,8 @@ def test_non_finite_start_searches_from_rest(engine, foundation, periodic):
 @pytest.mark.parametrize(
     "kw, words",
     [
-        (dict(start=jnp.zeros(3)), "shape (3,); allowed (1,)"),
-        (dict(start=jnp.zeros(1), cycles=2), "allowed with cycles=None"),
+        (dict(run=je.Periodic(start=jnp.zeros(3))), "shape (3,); allowed (1,)"),
+        (dict(run=je.Periodic(start=jnp.zeros(1)), cycles=2), "give one"),
     ],
 )
 def test_bad_start_is_rejected(engine, foundation, kw, words):
@@ -438,7 +460,7 @@ def test_bad_start_is_rejected(engine, foundation, kw, words):
 def test_transient_result_is_no_start(engine, foundation, transient2):
     assert transient2.orbit_start is None
     with pytest.raises(ValueError, match="start: a Result of a transient run"):
-        je.simulate(engine, start=transient2, **foundation)
+        je.simulate(engine, run=je.Periodic(start=transient2), **foundation)
 
 
 def test_gradient_and_vmap_with_a_start(engine, foundation, periodic):
@@ -448,7 +470,9 @@ def test_gradient_and_vmap_with_a_start(engine, foundation, periodic):
 
     def mean_speed(x, start):
         e = je.with_params(engine, crank_offset=x[0], compression_ratio=x[1])
-        return jnp.mean(je.simulate(e, start=start, **foundation).channels["speed"])
+        return jnp.mean(
+            je.simulate(e, run=je.Periodic(start=start), **foundation).channels["speed"]
+        )
 
     cold = jax.grad(mean_speed)(_GRADIENT_POINT, None)
     warm = jax.grad(mean_speed)(_GRADIENT_POINT, periodic.orbit_start)
