@@ -41,15 +41,6 @@ from pathlib import Path
 
 EXIT_USAGE = 2  # bad input of any kind (argparse's code for usage errors too)
 EXIT_IO = 1  # the run succeeded but its outputs could not be written
-_BALANCE = (
-    "total",
-    "gas_work",
-    "load_work",
-    "kinetic_energy_change",
-    "potential_energy_change",
-    "film_normal_work",
-    "elastic_damping_work",
-)
 
 
 class UsageError(Exception):
@@ -117,7 +108,7 @@ def _add_simulate(sub) -> None:
     )
     p.add_argument(
         "--solver",
-        choices=("rodas4", "ros34pw2", "kvaerno5"),
+        choices=SOLVERS,
         default="rodas4",
         help="ODE solver: rodas4 (default, Rosenbrock), ros34pw2 (Rosenbrock-W: cheaper "
         "gradients) or kvaerno5 (ESDIRK + Newton)",
@@ -125,11 +116,14 @@ def _add_simulate(sub) -> None:
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out/)")
 
 
-# Model flags of `jaxengine.simulate` selected by --model.
 MODELS = {
     "foundation": dict(secondary_motion=False, journal_motion=False, conjunctions=False),
     "coupled": dict(secondary_motion=True, journal_motion=True, conjunctions=True),
 }
+"""The `jaxengine.Model` fields that --model selects (the others at their defaults)."""
+
+SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
+"""--solver's choices: `jaxengine.Rodas4`, `Ros34PW2`, `Kvaerno5` at their defaults."""
 
 
 # ---------------------------------------------------------------- simulate: engine
@@ -193,24 +187,38 @@ def check_out_dir(out: Path) -> None:
 # ---------------------------------------------------------------- simulate: run and report
 
 
-def _simulate(engine, cycles: int | None, options: dict):
-    """Run `simulate`, reporting progress on stderr."""
+def simulate_options_of(args) -> dict:
+    """The `jaxengine.simulate` options of the simulate command's arguments: run
+    (`Periodic()`, or `Transient(cycles=N)` for --cycles N), model and solver."""
+    from . import options
+
+    solver = {"rodas4": options.Rodas4, "ros34pw2": options.Ros34PW2, "kvaerno5": options.Kvaerno5}
+    return {
+        "run": options.Periodic() if args.cycles is None else options.Transient(cycles=args.cycles),
+        "model": options.Model(**MODELS[args.model]),
+        "solver": solver[args.solver](),
+    }
+
+
+def _simulate(engine, options: dict):
+    """Run `simulate` with `options`, reporting progress on stderr."""
     from . import simulate
+    from .options import Transient
 
     start = time.perf_counter()
-    if cycles is None:
+    if not isinstance(options["run"], Transient):
         say(
             "simulating the periodic steady state (shooting on one cycle; "
             "the first run on this machine compiles for a while) ..."
         )
         result = simulate(engine, **options)
     else:
-        say(f"simulating {cycles} cycle(s) from rest ...")
+        say(f"simulating {options['run'].cycles} cycle(s) from rest ...")
 
         def progress(k: int, n: int) -> None:
             say(f"cycle {k}/{n} done, {time.perf_counter() - start:.1f} s")
 
-        result = simulate(engine, cycles=cycles, progress=progress, **options)
+        result = simulate(engine, progress=progress, **options)
     say(f"simulation done in {time.perf_counter() - start:.1f} s")
     return result
 
@@ -222,14 +230,15 @@ def summary_rows(result, engine) -> list[tuple[str, str, str]]:
     from .design.units import BAR, RPM
     from .physics.kinematics import CYCLE, displacement_volume
 
-    terms = {**result.losses, **result.energy}  # friction losses and the balance terms
-    ch, losses = result.channels, {k: float(v) for k, v in terms.items()}
+    ch = result.channels
+    losses = {k: float(v) for k, v in result.losses.items()}  # friction and its total
+    energy = {k: float(v) for k, v in result.energy.items()}
     rows = []
     if "speed" in ch:
         mean = 1.0 / np.mean(1.0 / np.asarray(ch["speed"]))  # time mean on an angle grid
         rows.append(("mean crank speed", f"{mean / RPM:.1f}", "rpm"))
-    if "load_work" in losses:
-        rows.append(("brake torque (mean)", f"{losses['load_work'] / CYCLE:.2f}", "N m"))
+    if "load_work" in energy:
+        rows.append(("brake torque (mean)", f"{energy['load_work'] / CYCLE:.2f}", "N m"))
     if "gas_pressure" in ch:
         p = np.asarray(ch["gas_pressure"])
         k = int(np.argmax(p))
@@ -242,9 +251,9 @@ def summary_rows(result, engine) -> list[tuple[str, str, str]]:
         "film_normal_work",
         "elastic_damping_work",
     ):
-        if key in losses:
-            rows.append((key.replace("_", " "), f"{losses[key]:.3f}", "J/cycle"))
-    friction = [k for k in losses if k not in _BALANCE]
+        if key in energy:
+            rows.append((key.replace("_", " "), f"{energy[key]:.3f}", "J/cycle"))
+    friction = [k for k in losses if k != "total"]
     volume = float(displacement_volume(engine.geometry))
     for key in friction + (["total"] if friction else []):
         fmep = losses[key] / volume / BAR
@@ -324,9 +333,7 @@ def _run_simulate(args, options: dict) -> int:
         raise UsageError(text if text.startswith("--set") else f"--set {text}") from None
     engine = engine_from_args(args.config, overrides)
     try:
-        result = _simulate(
-            engine, args.cycles, {**MODELS[args.model], "solver": args.solver, **options}
-        )
+        result = _simulate(engine, {**simulate_options_of(args), **options})
     except (SimulationError, ConfigError, eqx.EquinoxRuntimeError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UsageError(f"simulation failed: {first}") from None
@@ -382,8 +389,9 @@ def main(argv: list[str] | None = None, *, simulate_options: dict | None = None)
 
     Args:
         argv: the arguments after the program name (default `sys.argv[1:]`).
-        simulate_options: extra keyword arguments for `jaxengine.simulate` (model flags,
-            numerics) for embedding and tests; the command line itself takes none.
+        simulate_options: `jaxengine.simulate` options for embedding and tests, e.g.
+            `{"model": je.Model(...), "output": je.Output(n_save=360)}`; each replaces
+            the one the command's arguments give (the command line itself takes none).
 
     Returns:
         The exit code: 0 on success, 2 on bad input, 1 when outputs cannot be written.

@@ -523,7 +523,7 @@ def _save(problem: _Problem, state: _State) -> None:
 def _iterate(problem: _Problem, state: _State, k: int) -> dict:
     """Step k: the row of the current point, then the step from it (taken before the
     state is written, so the saved state is the next step's)."""
-    if state.current is None:  # a quasi-Newton run counted it before it was stopped
+    if state.current is None:  # after an Adam step, or resumed (quasi-Newton: counted)
         state.current = _evaluate(problem, state, state.u, counted=problem.method == "adam")
     m = _merit(state.current, state)
     if state.hessian is None:

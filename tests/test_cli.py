@@ -23,7 +23,10 @@ from jaxengine import cli, plotting
 
 # The foundation model on a coarse grid keeps the one compiled run short; the CLI's own
 # defaults (the full model) are exercised by the experiments, not here.
-_FAST = dict(secondary_motion=False, journal_motion=False, conjunctions=False, n_save=360)
+_FAST = dict(
+    model=je.Model(secondary_motion=False, journal_motion=False, conjunctions=False),
+    output=je.Output(n_save=360),
+)
 
 
 @pytest.fixture(autouse=True)
@@ -50,7 +53,7 @@ def test_happy_path_writes_everything(happy):
         assert (out / name).is_file(), name
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ok"] is True
-    assert "gas_work" in summary["losses_J"]
+    assert "gas_work" in summary["energy_J"] and "gas_work" not in summary["losses_J"]
     pngs = sorted(out.glob("*.png"))
     assert {p.stem for p in pngs} >= {"pressure", "pv_diagram", "piston_kinematics", "crank_speed"}
     for png in pngs:
