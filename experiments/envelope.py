@@ -26,9 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxengine as je
+from jaxengine.design.units import RPM
 from jaxengine.physics import gas
 
-RPM = 2 * np.pi / 60
 FACTORS = ("speed", "load_torque", "crank_offset", "skirt", "bearing", "ring")
 RANGES = {
     "speed": (1000 * RPM, 3000 * RPM),

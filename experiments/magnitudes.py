@@ -25,6 +25,7 @@ import json
 import math
 
 import jaxengine as je
+from jaxengine.physics.kinematics import CYCLE
 
 
 def main():
@@ -39,7 +40,7 @@ def main():
     displacement = math.pi / 4 * bore**2 * stroke  # m^3
     omega = float(op.speed)
     rpm = omega * 60 / (2 * math.pi)
-    cycles_per_s = omega / (4 * math.pi)
+    cycles_per_s = omega / CYCLE
     mm = 1e3
     groups = {
         "main bearings": losses["bearing1"] + losses["bearing2"] + losses["bearing3"],

@@ -37,13 +37,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import jaxengine as je
+from jaxengine.design.units import RPM
 from optim.problem import MODELS, RING_ONLY, simulate_design
 from optim.records import add_wall_time, reset_wall_times, write_json
 from optim.sweep import grid, sweep
 
 LOSSES = ("skirt_thrust", "skirt_antithrust", "ring", "bearing1", "bearing2", "bearing3")
 BASE = (1800.0, 40.0)  # rpm, N m: the paper's operating point
-RPM = 2.0 * np.pi / 60.0  # rad/s per rpm
 
 
 def _settings(quick: bool) -> dict:

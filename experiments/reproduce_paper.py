@@ -36,14 +36,14 @@ from scipy.signal import find_peaks  # noqa: E402
 
 import jaxengine as je  # noqa: E402
 from jaxengine import plotting  # noqa: E402
-from jaxengine.physics.kinematics import displacement_volume  # noqa: E402
+from jaxengine.design.units import RPM  # noqa: E402
+from jaxengine.physics.kinematics import CYCLE, displacement_volume  # noqa: E402
 from jaxengine.physics.tribology.ring import ring_back_pressure  # noqa: E402
 
 CONJUNCTIONS = ("ring", "skirt_thrust", "skirt_antithrust", "bearing1", "bearing2", "bearing3")
 DEAD_CENTRES = (-360.0, -180.0, 0.0, 180.0)  # 360 is -360 of the next cycle
 MID_STROKES = (-270.0, -90.0, 90.0, 270.0)
 PAPER = "Perera et al. 2010"
-_RPM = 2.0 * np.pi / 60.0
 MAX_SEPARATION = 5e-3  # m/s, the ring's separation-speed cap (tribology.ring_radial_balance)
 
 # file stem -> (paper figure(s), short title)
@@ -774,7 +774,7 @@ def report(base, offset, elastic, engine, design, links, found, meta) -> str:
     L, Lo, Le = _losses(base), _losses(offset), _losses(elastic)
     volume = float(displacement_volume(engine.geometry))
     c = _channels(base)
-    speed_rpm = float(engine.operating.speed) / _RPM
+    speed_rpm = float(engine.operating.speed) / RPM
     torque = float(engine.operating.load_torque)
     mode = "quick: 2-cycle transients from rest" if meta["quick"] else "full: periodic orbits"
     md = [
@@ -798,11 +798,11 @@ def report(base, offset, elastic, engine, design, links, found, meta) -> str:
         "`je.presets.ricardo_e6(elastic_crank=True, elastic_rod=True)` (Craig-Bampton crank "
         "and rod of `jaxengine.physics.elastic`, as the paper's flexible crankshaft); the other "
         "figures use the rigid bodies.",
-        f"- runs: in line: mean speed {np.mean(c['speed']) / _RPM:.1f} rpm, brake torque "
-        f"{L['load_work'] / (4 * np.pi):.2f} N m, kinetic-energy change over the kept cycle "
+        f"- runs: in line: mean speed {np.mean(c['speed']) / RPM:.1f} rpm, brake torque "
+        f"{L['load_work'] / CYCLE:.2f} N m, kinetic-energy change over the kept cycle "
         f"{L['kinetic_energy_change']:.3f} J, ok {bool(base.ok)}; offset: mean speed "
-        f"{np.mean(np.asarray(offset.channels['speed'])) / _RPM:.1f} rpm, ok {bool(offset.ok)}; "
-        f"elastic: mean speed {np.mean(np.asarray(elastic.channels['speed'])) / _RPM:.1f} rpm, "
+        f"{np.mean(np.asarray(offset.channels['speed'])) / RPM:.1f} rpm, ok {bool(offset.ok)}; "
+        f"elastic: mean speed {np.mean(np.asarray(elastic.channels['speed'])) / RPM:.1f} rpm, "
         f"ok {bool(elastic.ok)}",
         "",
         "Crank angle: 0 = firing TDC, -360..-180 intake, -180..0 compression, 0..180 power, "

@@ -38,12 +38,11 @@ from matplotlib.colors import TwoSlopeNorm
 from matplotlib.figure import Figure
 
 import jaxengine as je
+from jaxengine.design.units import RPM
 from optim.pipeline import Pipeline
 from optim.problem import MODELS, RING_ONLY, scale_of
 from optim.records import write_npz
 from optim.sensitivity import column_labels
-
-RPM = 2.0 * np.pi / 60.0  # rad/s per rpm
 
 
 def _settings(quick: bool) -> dict:

@@ -383,10 +383,11 @@ def test_a_private_attribute_in_optim_is_named():
 
 
 def test_a_long_function_is_named():
+    # A method of exactly MAX_FUNCTION_LINES lines (def line included, decorator not) passes;
+    # one line more is named with its class.
     body = "\n".join(f"        x{i} = {i}" for i in range(MAX_FUNCTION_LINES - 1))
-    source = f"class C:\n    @decorator\n    def long(self):\n{body}\n\n    def short(self):\n        pass\n"
-    bad = _long_in("optim/x.py", ast.parse(source))
-    assert bad == [f"optim/x.py:3: C.long is {MAX_FUNCTION_LINES} lines"] or not bad, bad
-    source = source.replace("def long(self):\n", "def long(self):\n        x = 0\n")
-    bad = _long_in("optim/x.py", ast.parse(source))
+    source = f"class C:\n    @decorator\n    def long(self):\n{body}\n"
+    assert _long_in("optim/x.py", ast.parse(source)) == []
+    longer = source + "        y = 0\n"
+    bad = _long_in("optim/x.py", ast.parse(longer))
     assert bad == [f"optim/x.py:3: C.long is {MAX_FUNCTION_LINES + 1} lines"], bad

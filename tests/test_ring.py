@@ -263,7 +263,7 @@ def test_ring_laws_are_finite_with_finite_gradients_at_films_the_solver_may_try(
     """A loose solver step may try a ring film at or below zero. The ring's radial balance,
     conjunction and the thermal law fed by `ring_film` stay finite there, with finite
     derivatives in both modes: one NaN partial times the zero cotangent of a rejected step
-    made the whole cycle's reverse-mode gradient NaN (rtol 1e-2, session 12)."""
+    makes the whole cycle's reverse-mode gradient NaN (seen at rtol 1e-2)."""
     import jaxengine as je
     from jaxengine.physics.tribology import (
         ring_conjunction,

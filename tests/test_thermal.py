@@ -45,7 +45,7 @@ def brentq_rise(u, h, t_in):
 
 
 def test_vogel_value():
-    # Seed constants give mPa s: 9.75 mPa s at 100 C (MODEL.md 3.5), 3 significant figures.
+    # Seed constants give mPa s: 9.75 mPa s at 100 C, 3 significant figures.
     np.testing.assert_allclose(float(vogel_viscosity(100.0)), 9.75e-3, rtol=5e-4)
     # Custom constants pass through: a = 0 and b = 0 give exactly 1 mPa s.
     np.testing.assert_allclose(float(vogel_viscosity(50.0, a=0.0, b=0.0)), 1e-3, rtol=1e-15)

@@ -12,7 +12,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-_MM = 1e-3
+from .units import MM
 
 
 def _leaf(default):
@@ -36,18 +36,18 @@ class CrankshaftGeometry(eqx.Module):
     lumped counterweight mass.
     """
 
-    crank_radius: jax.Array = _leaf(111.1 / 2 * _MM)  # (A) E6 stroke 111.1 mm / 2
-    journal_radius: jax.Array = _leaf(25.0 * _MM)  # (A) MODEL.md 7, main bearing journal
-    pin_radius: jax.Array = _leaf(22.0 * _MM)  # (A) 44 mm big-end journal, typical E6 size
-    pin_length: jax.Array = _leaf(28.0 * _MM)  # (A) big-end width + side clearances
-    web_thickness: jax.Array = _leaf(18.0 * _MM)  # (A) axial web thickness, ~0.3 x bore/4
-    web_width: jax.Array = _leaf(75.0 * _MM)  # (A) web width across x, ~1.6 x pin diameter
-    counterweight_radius: jax.Array = _leaf(45.0 * _MM)  # (A) counterweight mass centre
+    crank_radius: jax.Array = _leaf(111.1 / 2 * MM)  # (A) E6 stroke 111.1 mm / 2
+    journal_radius: jax.Array = _leaf(25.0 * MM)  # (A) as presets.ricardo_e6's main journals
+    pin_radius: jax.Array = _leaf(22.0 * MM)  # (A) 44 mm big-end journal, typical E6 size
+    pin_length: jax.Array = _leaf(28.0 * MM)  # (A) big-end width + side clearances
+    web_thickness: jax.Array = _leaf(18.0 * MM)  # (A) axial web thickness, ~0.3 x bore/4
+    web_width: jax.Array = _leaf(75.0 * MM)  # (A) web width across x, ~1.6 x pin diameter
+    counterweight_radius: jax.Array = _leaf(45.0 * MM)  # (A) counterweight mass centre
     counterweight_mass: jax.Array = _leaf(0.9)  # kg each (A) balances the rotating mass
     # of pin, webs and big end plus ~half the reciprocating mass
     bearing_positions: jax.Array = _leaf((-0.07, 0.07, 0.11))  # m (A) as presets.ricardo_e6
     flywheel_position: jax.Array = _leaf(0.16)  # m (A) as presets.ricardo_e6
-    flywheel_mass: jax.Array = _leaf(30.0)  # kg (A) heavy test-bed flywheel (brief)
+    flywheel_mass: jax.Array = _leaf(30.0)  # kg (A) heavy test-bed flywheel
     flywheel_polar_inertia: jax.Array = _leaf(0.80)  # kg m^2 (A) presets' crank_inertia
     flywheel_diametral_inertia: jax.Array = _leaf(0.40)  # kg m^2 (A) thin disc: half polar
     material: Steel = eqx.field(default_factory=Steel)
@@ -63,11 +63,11 @@ class ConrodGeometry(eqx.Module):
     eyes, bearing shells, cap and bolts are lumped masses at the two centres.
     """
 
-    length: jax.Array = _leaf(241.0 * _MM)  # (A) E6 rod ~241 mm between centres (brief)
-    width: jax.Array = _leaf(13.0 * _MM)  # (A) equivalent solid width of an I-shank;
+    length: jax.Array = _leaf(241.0 * MM)  # (A) E6 rod ~241 mm between centres
+    width: jax.Array = _leaf(13.0 * MM)  # (A) equivalent solid width of an I-shank;
     # gives a rod of ~0.8 kg, presets.ricardo_e6's conrod mass
-    big_end_depth: jax.Array = _leaf(24.0 * _MM)  # (A) shank depth next to the big end
-    small_end_depth: jax.Array = _leaf(17.0 * _MM)  # (A) shank depth next to the small end
+    big_end_depth: jax.Array = _leaf(24.0 * MM)  # (A) shank depth next to the big end
+    small_end_depth: jax.Array = _leaf(17.0 * MM)  # (A) shank depth next to the small end
     big_end_mass: jax.Array = _leaf(0.25)  # kg (A) eye + cap + bolts + shells; rod ~0.8 kg
     big_end_inertia: jax.Array = _leaf((1.3e-4, 1.3e-4, 2.6e-4))  # kg m^2 (A) ring r=32 mm,
     # about x, y, z through the big-end centre

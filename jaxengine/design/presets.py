@@ -1,7 +1,8 @@
 """Built-in parameter sets. Every number: unit, and the paper as source or why it is assumed (A).
 
 The paper is Perera, Theodossiades & Rahnejat 2010 (Proc. IMechE K 224), a Ricardo E6
-single-cylinder engine at 1800 rpm and 40 N m; MODEL.md section 7 fixes the assumptions.
+single-cylinder engine at 1800 rpm and 40 N m. Where the paper is silent the value is a
+typical one for an engine of this size, marked (A), with its reason.
 """
 
 from __future__ import annotations
@@ -21,11 +22,9 @@ from .params import (
     Skirt,
     Surfaces,
 )
+from .units import MM, RPM, UM
 
-_MM = 1e-3
-_UM = 1e-6
 _DEG = math.pi / 180.0
-_RPM = 2.0 * math.pi / 60.0
 
 
 def composite_modulus(e1: float, nu1: float, e2: float, nu2: float) -> float:
@@ -56,10 +55,120 @@ def _balanced_crank_unbalance(
     return -(rod_rotating + reciprocating_fraction * recip) * crank_radius
 
 
+# The E6 dimensions the mass model needs too [m].
+_E6_CONROD_LENGTH = 240 * MM  # (A) crank ratio r/l = 0.25, typical of the E6 family
+_E6_STROKE = 120 * MM  # paper
+
+
+def _e6_geometry() -> Geometry:
+    return Geometry(
+        bore=75 * MM,  # paper
+        stroke=_E6_STROKE,
+        conrod_length=_E6_CONROD_LENGTH,
+        crank_offset=0.0,  # paper's baseline engine is in line
+        pin_offset=0.0,  # (A) paper gives none
+    )
+
+
+def _e6_masses() -> Masses:
+    conrod_mass = 0.80  # kg (A) a steel rod of 240 mm centres for a 75 mm bore
+    conrod_cg = _E6_CONROD_LENGTH / 3.0  # (A) mass centre a third of the way from the big end
+    piston_mass, pin_mass = 0.45, 0.10  # kg (A) an aluminium piston of 75 mm bore, its pin
+    return Masses(
+        piston=piston_mass,
+        pin=pin_mass,
+        conrod=conrod_mass,
+        piston_inertia=1.0e-3,  # kg m^2 (A) a 0.45 kg piston about its pin
+        conrod_inertia=4.5e-3,  # kg m^2 (A) about the mass centre: ~ m l^2 / 12 of the rod
+        conrod_cg_from_big_end=conrod_cg,
+        piston_cg_below_pin=2 * MM,  # (A) crown mass above, skirt below: CG close to the pin
+        crank_inertia=0.80,  # kg m^2 (A) heavy test-bed flywheel
+        crank_mass=18.0,  # kg (A) crank + flywheel of that inertia (steel disc ~ 0.3 m radius)
+        crank_tilt_inertia=0.42,  # kg m^2 (A) about half the polar value, a thin flywheel disc
+        crank_unbalance=_balanced_crank_unbalance(
+            conrod_mass, conrod_cg, _E6_CONROD_LENGTH, piston_mass + pin_mass, _E6_STROKE / 2
+        ),  # (A) rotating + 50 % reciprocating balance
+        flywheel_radius=0.20,  # m (A) rim where the vibrometer points
+        flywheel_position=0.16,  # m (A) flywheel plane outboard of bearings 2 and 3
+        crank_cg_position=0.10,  # m (A) mass centre toward the heavy flywheel
+    )
+
+
+def _e6_bearings() -> MainBearings:
+    return MainBearings(
+        radius=25 * MM,  # (A) main journal of a 75 mm-bore engine
+        length=20 * MM,  # (A) 2r/L = 2.5 >= 2 as the short-bearing theory needs
+        clearance=30 * UM,  # (A) c/r = 1.2e-3, the usual 1e-3 of the journal radius
+        positions=(-0.07, 0.07, 0.11),  # m (A) one at the free end, two at the flywheel end
+        roughness=0.5 * UM,  # (A) ground journal on a bronze shell
+        composite_modulus=composite_modulus(*_STEEL, *_BRONZE),
+        inlet_temperature=90.0,  # deg C (A) warm oil gallery
+    )
+
+
+def _e6_skirt() -> Skirt:
+    return Skirt(
+        clearance=50 * UM,  # (A) running clearance of an aluminium piston of 75 mm bore
+        width=58 * MM,  # paper: a quarter of the perimeter
+        length=20 * MM,  # paper
+        top_above_pin=10 * MM,  # (A) film domain centred on the pin axis
+        barrel_height=0.0,  # (A) straight skirt, as the paper's wedge film
+        roughness=1.0 * UM,  # (A) a turned skirt
+        composite_modulus=composite_modulus(*_ALUMINIUM, *_CAST_IRON),
+    )
+
+
+def _e6_ring() -> Ring:
+    return Ring(
+        face_width=1.5 * MM,  # (A) a top compression ring of 75 mm bore
+        crown_radius=40 * MM,  # (A) a barrel-faced ring
+        elastic_pressure=0.15e6,  # Pa (A) typical of a top compression ring
+        roughness=0.4 * UM,  # (A) a lapped ring face on a honed liner
+        composite_modulus=composite_modulus(*_STEEL, *_CAST_IRON),
+        height_above_pin=35 * MM,  # (A) compression height of a 75 mm piston
+    )
+
+
+def _e6_surfaces() -> Surfaces:
+    return Surfaces(
+        eta_sigma_beta=0.04,  # (A) Greenwood-Tripp roughness parameters of a honed liner
+        sigma_over_beta=0.001,  # (A) as eta_sigma_beta
+        eyring_stress=2.0e6,  # Pa, paper
+        boundary_coefficient=0.17,  # paper
+    )
+
+
+def _e6_lubricant() -> Lubricant:
+    return Lubricant(
+        vogel_a=-1.845,  # paper eq 15 (gives mPa s)
+        vogel_b=700.81,  # K, paper eq 15
+        vogel_c=203.0,  # K, paper eq 15
+        density=850.0,  # kg/m^3 (A) a mineral engine oil
+        specific_heat=2000.0,  # J/(kg K) (A) a mineral engine oil
+        conductivity=0.14,  # W/(m K) (A) a mineral engine oil
+        liner_temperature=80.0,  # deg C (A) a water-cooled liner
+    )
+
+
+def _e6_combustion() -> Combustion:
+    return Combustion(
+        compression_ratio=8.5,  # (A) a spark-ignition setting of the variable-ratio E6
+        ignition=25 * _DEG,  # BTDC (A) spark advance of a part-load SI engine at 1800 rpm
+        duration=60 * _DEG,  # (A) Wiebe burn of a typical SI engine
+        wiebe_a=5.0,  # (A) Wiebe efficiency parameter: 99.3 % burnt at the end
+        wiebe_m=2.0,  # (A) Wiebe form factor of a typical SI engine
+        polytropic_index=1.32,  # (A) typical of SI compression/expansion with heat loss
+        heat_release=1000.0,  # J, first guess: replaced by the calibration below
+        intake_pressure=1.0e5,  # Pa (A) near wide-open throttle: 40 N m is ~9.5 bar BMEP
+        exhaust_pressure=1.1e5,  # Pa (A) exhaust back-pressure
+        crankcase_pressure=1.013e5,  # Pa (A) vented crankcase, atmospheric
+    )
+
+
 def ricardo_e6(
     calibrate: bool = True, elastic_crank: bool = False, elastic_rod: bool = False
 ) -> Engine:
-    """The Ricardo E6 of the paper at 1800 rpm and 40 N m (MODEL.md section 7).
+    """The Ricardo E6 of the paper at 1800 rpm and 40 N m.
 
     Args:
         calibrate: set the Wiebe heat release by a root find so that the steady brake
@@ -72,105 +181,20 @@ def ricardo_e6(
             beam of `elastic.components`, chord stretch + 2 pinned-pinned modes, 2 %
             damping) instead of the rigid one.
     """
-    conrod_length = 240 * _MM  # (A) crank ratio r/l = 0.25, typical of the E6 family
-    stroke = 120 * _MM  # paper
-    conrod_mass = 0.80  # kg (A) MODEL.md 7
-    conrod_cg = conrod_length / 3.0  # (A) mass centre a third of the way from the big end
-    piston_mass, pin_mass = 0.45, 0.10  # kg (A) MODEL.md 7
-
-    geometry = Geometry(
-        bore=75 * _MM,  # paper
-        stroke=stroke,
-        conrod_length=conrod_length,
-        crank_offset=0.0,  # paper's baseline engine is in line
-        pin_offset=0.0,  # (A) paper gives none
-    )
-    masses = Masses(
-        piston=piston_mass,
-        pin=pin_mass,
-        conrod=conrod_mass,
-        piston_inertia=1.0e-3,  # kg m^2 (A) MODEL.md 7
-        conrod_inertia=4.5e-3,  # kg m^2 (A) MODEL.md 7
-        conrod_cg_from_big_end=conrod_cg,
-        piston_cg_below_pin=2 * _MM,  # (A) crown mass above, skirt below: CG close to the pin
-        crank_inertia=0.80,  # kg m^2 (A) MODEL.md 7: heavy test-bed flywheel
-        crank_mass=18.0,  # kg (A) crank + flywheel of that inertia (steel disc ~ 0.3 m radius)
-        crank_tilt_inertia=0.42,  # kg m^2 (A) about half the polar value, a thin flywheel disc
-        crank_unbalance=_balanced_crank_unbalance(
-            conrod_mass, conrod_cg, conrod_length, piston_mass + pin_mass, stroke / 2
-        ),  # (A) rotating + 50 % reciprocating balance
-        flywheel_radius=0.20,  # m (A) rim where the vibrometer points
-        flywheel_position=0.16,  # m (A) flywheel plane outboard of bearings 2 and 3
-        crank_cg_position=0.10,  # m (A) mass centre toward the heavy flywheel
-    )
-    bearings = MainBearings(
-        radius=25 * _MM,  # (A) MODEL.md 7
-        length=20 * _MM,  # (A) MODEL.md 7; 2r/L = 2.5 >= 2 as the short-bearing theory needs
-        clearance=30 * _UM,  # (A) MODEL.md 7
-        positions=(-0.07, 0.07, 0.11),  # m (A) one at the free end, two at the flywheel end
-        roughness=0.5 * _UM,  # (A) ground journal on a bronze shell
-        composite_modulus=composite_modulus(*_STEEL, *_BRONZE),
-        inlet_temperature=90.0,  # deg C (A) MODEL.md 7
-    )
-    skirt = Skirt(
-        clearance=50 * _UM,  # (A) MODEL.md 7
-        width=58 * _MM,  # paper: a quarter of the perimeter
-        length=20 * _MM,  # paper
-        top_above_pin=10 * _MM,  # (A) film domain centred on the pin axis
-        barrel_height=0.0,  # (A) straight skirt, as the paper's wedge film
-        roughness=1.0 * _UM,  # (A) MODEL.md 7
-        composite_modulus=composite_modulus(*_ALUMINIUM, *_CAST_IRON),
-    )
-    ring = Ring(
-        face_width=1.5 * _MM,  # (A) MODEL.md 7
-        crown_radius=40 * _MM,  # (A) MODEL.md 7
-        elastic_pressure=0.15e6,  # Pa (A) MODEL.md 7
-        roughness=0.4 * _UM,  # (A) MODEL.md 7
-        composite_modulus=composite_modulus(*_STEEL, *_CAST_IRON),
-        height_above_pin=35 * _MM,  # (A) compression height of a 75 mm piston
-    )
-    surfaces = Surfaces(
-        eta_sigma_beta=0.04,  # (A) MODEL.md 7
-        sigma_over_beta=0.001,  # (A) MODEL.md 7
-        eyring_stress=2.0e6,  # Pa, paper
-        boundary_coefficient=0.17,  # paper
-    )
-    lubricant = Lubricant(
-        vogel_a=-1.845,  # paper eq 15 (gives mPa s)
-        vogel_b=700.81,  # K, paper eq 15
-        vogel_c=203.0,  # K, paper eq 15
-        density=850.0,  # kg/m^3 (A) MODEL.md 7
-        specific_heat=2000.0,  # J/(kg K) (A) MODEL.md 7
-        conductivity=0.14,  # W/(m K) (A) MODEL.md 7
-        liner_temperature=80.0,  # deg C (A) MODEL.md 7
-    )
-    combustion = Combustion(
-        compression_ratio=8.5,  # (A) MODEL.md 7
-        ignition=25 * _DEG,  # BTDC (A) MODEL.md 7
-        duration=60 * _DEG,  # (A) MODEL.md 7
-        wiebe_a=5.0,  # (A) MODEL.md 7
-        wiebe_m=2.0,  # (A) MODEL.md 7
-        polytropic_index=1.32,  # (A) typical of SI compression/expansion with heat loss
-        heat_release=1000.0,  # J, first guess: replaced by the calibration below
-        intake_pressure=1.0e5,  # Pa (A) near wide-open throttle: 40 N m is ~9.5 bar BMEP
-        exhaust_pressure=1.1e5,  # Pa (A) exhaust back-pressure
-        crankcase_pressure=1.013e5,  # Pa (A) vented crankcase, atmospheric
-    )
-    operating = Operating(
-        speed=1800 * _RPM,  # paper
-        load_torque=40.0,  # N m, paper
-        governor_gain=8.0,  # N m s/rad (A) dynamometer loop time constant I/k = 0.1 s
-    )
     engine = Engine(
-        geometry=geometry,
-        masses=masses,
-        bearings=bearings,
-        skirt=skirt,
-        ring=ring,
-        surfaces=surfaces,
-        lubricant=lubricant,
-        combustion=combustion,
-        operating=operating,
+        geometry=_e6_geometry(),
+        masses=_e6_masses(),
+        bearings=_e6_bearings(),
+        skirt=_e6_skirt(),
+        ring=_e6_ring(),
+        surfaces=_e6_surfaces(),
+        lubricant=_e6_lubricant(),
+        combustion=_e6_combustion(),
+        operating=Operating(
+            speed=1800 * RPM,  # paper
+            load_torque=40.0,  # N m, paper
+            governor_gain=8.0,  # N m s/rad (A) dynamometer loop time constant I/k = 0.1 s
+        ),
         crankshaft=ElasticCrank() if elastic_crank else None,
         connecting_rod=ElasticRod() if elastic_rod else None,
     )

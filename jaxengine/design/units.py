@@ -137,111 +137,101 @@ class Field:
             parts.append(f" {'<' if self.hi_open else '<='} {self.hi:g}")
         return "".join(parts) + (f" {self.unit.label}" if self.unit.label else "")
 
-    def in_range(self, x: float) -> bool:
-        """Whether `x` (TOML units) is finite and within the range."""
-        if not math.isfinite(x):
-            return False
-        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
-            return False
-        return not (self.hi is not None and (x >= self.hi if self.hi_open else x > self.hi))
+
+_POS = {"lo": 0.0, "lo_open": True}  # strictly positive
+# Per Engine group: (leaf, unit suffix in `UNITS`, range in that unit). The ranges are
+# physical plausibility, generous.
+_ROWS: dict[str, list[tuple[str, str, dict]]] = {
+    "geometry": [
+        ("bore", "mm", dict(_POS, hi=1000.0)),
+        ("stroke", "mm", dict(_POS, hi=2000.0)),
+        ("conrod_length", "mm", dict(_POS, hi=5000.0)),
+        ("crank_offset", "mm", dict(lo=-500.0, hi=500.0)),
+        ("pin_offset", "mm", dict(lo=-500.0, hi=500.0)),
+    ],
+    "masses": [
+        ("piston", "kg", dict(_POS, hi=1000.0)),
+        ("pin", "kg", dict(lo=0.0, hi=100.0)),
+        ("conrod", "kg", dict(_POS, hi=1000.0)),
+        ("piston_inertia", "kg_m2", dict(_POS, hi=100.0)),
+        ("conrod_inertia", "kg_m2", dict(_POS, hi=100.0)),
+        ("conrod_cg_from_big_end", "mm", dict(lo=0.0, hi=5000.0)),
+        ("piston_cg_below_pin", "mm", dict(lo=-1000.0, hi=1000.0)),
+        ("crank_inertia", "kg_m2", dict(_POS, hi=1e4)),
+        ("crank_mass", "kg", dict(_POS, hi=1e4)),
+        ("crank_tilt_inertia", "kg_m2", dict(_POS, hi=1e4)),
+        ("crank_unbalance", "kg_m", dict(lo=-100.0, hi=100.0)),
+        ("flywheel_radius", "mm", dict(_POS, hi=5000.0)),
+        ("flywheel_position", "mm", dict(lo=-5000.0, hi=5000.0)),
+        ("crank_cg_position", "mm", dict(lo=-5000.0, hi=5000.0)),
+    ],
+    "bearings": [
+        ("radius", "mm", dict(_POS, hi=1000.0)),
+        ("length", "mm", dict(_POS, hi=1000.0)),
+        ("clearance", "um", dict(lo=1.0, hi=1000.0)),
+        ("positions", "mm", dict(lo=-5000.0, hi=5000.0, length=3)),
+        ("roughness", "um", dict(_POS, hi=100.0)),
+        ("composite_modulus", "gpa", dict(_POS, hi=2000.0)),
+        ("inlet_temperature", "c", dict(lo=-30.0, hi=200.0)),
+    ],
+    "skirt": [
+        ("clearance", "um", dict(lo=1.0, hi=1000.0)),
+        ("width", "mm", dict(_POS, hi=2000.0)),
+        ("length", "mm", dict(_POS, hi=1000.0)),
+        ("top_above_pin", "mm", dict(lo=-1000.0, hi=1000.0)),
+        ("barrel_height", "um", dict(lo=0.0, hi=1000.0)),
+        ("roughness", "um", dict(_POS, hi=100.0)),
+        ("composite_modulus", "gpa", dict(_POS, hi=2000.0)),
+    ],
+    "ring": [
+        ("face_width", "mm", dict(_POS, hi=100.0)),
+        ("crown_radius", "mm", dict(_POS, hi=1e4)),
+        ("elastic_pressure", "mpa", dict(lo=0.0, hi=10.0)),
+        ("roughness", "um", dict(_POS, hi=100.0)),
+        ("composite_modulus", "gpa", dict(_POS, hi=2000.0)),
+        ("height_above_pin", "mm", dict(lo=-1000.0, hi=1000.0)),
+    ],
+    "surfaces": [
+        ("eta_sigma_beta", "", dict(_POS, hi=10.0)),
+        ("sigma_over_beta", "", dict(_POS, hi=1.0)),
+        ("eyring_stress", "mpa", dict(_POS, hi=1000.0)),
+        ("boundary_coefficient", "", dict(lo=0.0, hi=1.0)),
+    ],
+    "lubricant": [
+        ("vogel_a", "", dict(lo=-100.0, hi=100.0)),
+        ("vogel_b", "k", dict(_POS, hi=1e5)),
+        ("vogel_c", "k", dict(lo=0.0, hi=500.0)),
+        ("density", "kg_per_m3", dict(_POS, hi=1e4)),
+        ("specific_heat", "j_per_kg_k", dict(_POS, hi=1e5)),
+        ("conductivity", "w_per_m_k", dict(_POS, hi=100.0)),
+        ("liner_temperature", "c", dict(lo=-30.0, hi=200.0)),
+    ],
+    "combustion": [
+        ("compression_ratio", "", dict(lo=4.0, hi=25.0)),
+        ("ignition", "deg_btdc", dict(lo=-90.0, hi=90.0)),
+        ("duration", "deg", dict(_POS, hi=360.0)),
+        ("wiebe_a", "", dict(_POS, hi=50.0)),
+        ("wiebe_m", "", dict(lo=0.0, hi=20.0)),
+        ("polytropic_index", "", dict(lo=1.0, hi=2.0, lo_open=True)),
+        ("heat_release", "j", dict(lo=0.0, hi=1e6)),
+        ("intake_pressure", "bar", dict(_POS, hi=20.0)),
+        ("exhaust_pressure", "bar", dict(_POS, hi=20.0)),
+        ("crankcase_pressure", "bar", dict(_POS, hi=20.0)),
+        ("measured_pressure", "bar", dict(_POS, hi=1000.0, length=0)),
+    ],
+    "operating": [
+        ("speed", "rpm", dict(lo=100.0, hi=10000.0)),
+        ("load_torque", "nm", dict(lo=0.0, hi=1e4)),
+        ("governor_gain", "nm_s_per_rad", dict(_POS, hi=1e6)),
+    ],
+}
 
 
-def _table() -> dict[tuple[str, str], Field]:
-    """The unit and range of every leaf; ranges are physical plausibility, generous."""
-    u = UNITS
-    pos = {"lo": 0.0, "lo_open": True}  # strictly positive
-    rows = {
-        "geometry": [
-            ("bore", u["mm"], dict(pos, hi=1000.0)),
-            ("stroke", u["mm"], dict(pos, hi=2000.0)),
-            ("conrod_length", u["mm"], dict(pos, hi=5000.0)),
-            ("crank_offset", u["mm"], dict(lo=-500.0, hi=500.0)),
-            ("pin_offset", u["mm"], dict(lo=-500.0, hi=500.0)),
-        ],
-        "masses": [
-            ("piston", u["kg"], dict(pos, hi=1000.0)),
-            ("pin", u["kg"], dict(lo=0.0, hi=100.0)),
-            ("conrod", u["kg"], dict(pos, hi=1000.0)),
-            ("piston_inertia", u["kg_m2"], dict(pos, hi=100.0)),
-            ("conrod_inertia", u["kg_m2"], dict(pos, hi=100.0)),
-            ("conrod_cg_from_big_end", u["mm"], dict(lo=0.0, hi=5000.0)),
-            ("piston_cg_below_pin", u["mm"], dict(lo=-1000.0, hi=1000.0)),
-            ("crank_inertia", u["kg_m2"], dict(pos, hi=1e4)),
-            ("crank_mass", u["kg"], dict(pos, hi=1e4)),
-            ("crank_tilt_inertia", u["kg_m2"], dict(pos, hi=1e4)),
-            ("crank_unbalance", u["kg_m"], dict(lo=-100.0, hi=100.0)),
-            ("flywheel_radius", u["mm"], dict(pos, hi=5000.0)),
-            ("flywheel_position", u["mm"], dict(lo=-5000.0, hi=5000.0)),
-            ("crank_cg_position", u["mm"], dict(lo=-5000.0, hi=5000.0)),
-        ],
-        "bearings": [
-            ("radius", u["mm"], dict(pos, hi=1000.0)),
-            ("length", u["mm"], dict(pos, hi=1000.0)),
-            ("clearance", u["um"], dict(lo=1.0, hi=1000.0)),
-            ("positions", u["mm"], dict(lo=-5000.0, hi=5000.0, length=3)),
-            ("roughness", u["um"], dict(pos, hi=100.0)),
-            ("composite_modulus", u["gpa"], dict(pos, hi=2000.0)),
-            ("inlet_temperature", u["c"], dict(lo=-30.0, hi=200.0)),
-        ],
-        "skirt": [
-            ("clearance", u["um"], dict(lo=1.0, hi=1000.0)),
-            ("width", u["mm"], dict(pos, hi=2000.0)),
-            ("length", u["mm"], dict(pos, hi=1000.0)),
-            ("top_above_pin", u["mm"], dict(lo=-1000.0, hi=1000.0)),
-            ("barrel_height", u["um"], dict(lo=0.0, hi=1000.0)),
-            ("roughness", u["um"], dict(pos, hi=100.0)),
-            ("composite_modulus", u["gpa"], dict(pos, hi=2000.0)),
-        ],
-        "ring": [
-            ("face_width", u["mm"], dict(pos, hi=100.0)),
-            ("crown_radius", u["mm"], dict(pos, hi=1e4)),
-            ("elastic_pressure", u["mpa"], dict(lo=0.0, hi=10.0)),
-            ("roughness", u["um"], dict(pos, hi=100.0)),
-            ("composite_modulus", u["gpa"], dict(pos, hi=2000.0)),
-            ("height_above_pin", u["mm"], dict(lo=-1000.0, hi=1000.0)),
-        ],
-        "surfaces": [
-            ("eta_sigma_beta", u[""], dict(pos, hi=10.0)),
-            ("sigma_over_beta", u[""], dict(pos, hi=1.0)),
-            ("eyring_stress", u["mpa"], dict(pos, hi=1000.0)),
-            ("boundary_coefficient", u[""], dict(lo=0.0, hi=1.0)),
-        ],
-        "lubricant": [
-            ("vogel_a", u[""], dict(lo=-100.0, hi=100.0)),
-            ("vogel_b", u["k"], dict(pos, hi=1e5)),
-            ("vogel_c", u["k"], dict(lo=0.0, hi=500.0)),
-            ("density", u["kg_per_m3"], dict(pos, hi=1e4)),
-            ("specific_heat", u["j_per_kg_k"], dict(pos, hi=1e5)),
-            ("conductivity", u["w_per_m_k"], dict(pos, hi=100.0)),
-            ("liner_temperature", u["c"], dict(lo=-30.0, hi=200.0)),
-        ],
-        "combustion": [
-            ("compression_ratio", u[""], dict(lo=4.0, hi=25.0)),
-            ("ignition", u["deg_btdc"], dict(lo=-90.0, hi=90.0)),
-            ("duration", u["deg"], dict(pos, hi=360.0)),
-            ("wiebe_a", u[""], dict(pos, hi=50.0)),
-            ("wiebe_m", u[""], dict(lo=0.0, hi=20.0)),
-            ("polytropic_index", u[""], dict(lo=1.0, hi=2.0, lo_open=True)),
-            ("heat_release", u["j"], dict(lo=0.0, hi=1e6)),
-            ("intake_pressure", u["bar"], dict(pos, hi=20.0)),
-            ("exhaust_pressure", u["bar"], dict(pos, hi=20.0)),
-            ("crankcase_pressure", u["bar"], dict(pos, hi=20.0)),
-            ("measured_pressure", u["bar"], dict(pos, hi=1000.0, length=0)),
-        ],
-        "operating": [
-            ("speed", u["rpm"], dict(lo=100.0, hi=10000.0)),
-            ("load_torque", u["nm"], dict(lo=0.0, hi=1e4)),
-            ("governor_gain", u["nm_s_per_rad"], dict(pos, hi=1e6)),
-        ],
-    }
-    return {
-        (g, name): Field(g, name, unit, **kw)
-        for g, items in rows.items()
-        for name, unit, kw in items
-    }
-
-
-FIELDS: dict[tuple[str, str], Field] = _table()
+FIELDS: dict[tuple[str, str], Field] = {
+    (g, name): Field(g, name, UNITS[suffix], **kw)
+    for g, items in _ROWS.items()
+    for name, suffix, kw in items
+}
 """(group, field) -> its TOML key, unit and range, for every leaf of `params.Engine`."""
 
 GROUPS: tuple[str, ...] = tuple(dict.fromkeys(g for g, _ in FIELDS))

@@ -78,7 +78,7 @@ class PressureTable(eqx.Module):
     @property
     def spacing(self) -> float:
         """Node spacing 4 pi / N [rad]."""
-        return 4.0 * math.pi / self.n_points
+        return kin.CYCLE / self.n_points
 
     @property
     def theta(self) -> jax.Array:
@@ -88,7 +88,7 @@ class PressureTable(eqx.Module):
 
 def theta_grid(n_points: int) -> jax.Array:
     """Uniform periodic grid theta_k = -2 pi + 4 pi k / N over [-2 pi, 2 pi) [rad]."""
-    return -2.0 * jnp.pi + 4.0 * jnp.pi * jnp.arange(n_points) / n_points
+    return -0.5 * kin.CYCLE + kin.CYCLE * jnp.arange(n_points) / n_points
 
 
 def smooth_step(t) -> tuple[jax.Array, jax.Array]:
@@ -104,12 +104,6 @@ def _positive_power(u, k) -> jax.Array:
     """u^k for u > 0, else 0; the discarded branch is sanitised so d/dk stays finite."""
     pos = u > 0.0
     return jnp.where(pos, jnp.where(pos, u, 1.0) ** k, 0.0)
-
-
-def burn_fraction(theta, combustion: Combustion) -> jax.Array:
-    """Wiebe mass fraction burnt x_b = 1 - exp(-a u^(m+1)), u = (theta + ignition)/duration [-]."""
-    u = (theta + combustion.ignition) / combustion.duration
-    return 1.0 - jnp.exp(-combustion.wiebe_a * _positive_power(u, combustion.wiebe_m + 1.0))
 
 
 def heat_release_rate(theta, combustion: Combustion) -> jax.Array:
@@ -132,8 +126,8 @@ def closed_pressure(engine: Engine, n_points: int) -> tuple[jax.Array, jax.Array
         raise ValueError(f"n_points must be a multiple of 4 (IVC on a node), got {n_points}")
     geo, c = engine.geometry, engine.combustion
     n = c.polytropic_index
-    h = 4.0 * math.pi / n_points
-    fine = -2.0 * jnp.pi + 0.5 * h * jnp.arange(2 * n_points + 1)  # nodes and midpoints
+    h = kin.CYCLE / n_points
+    fine = -0.5 * kin.CYCLE + 0.5 * h * jnp.arange(2 * n_points + 1)  # nodes and midpoints
     vol = kin.cylinder_volume(fine, geo, c.compression_ratio)
     f = vol ** (n - 1.0) * heat_release_rate(fine, c)
     segment = h / 6.0 * (f[:-2:2] + 4.0 * f[1::2] + f[2::2])
@@ -180,7 +174,7 @@ def model_pressure(engine: Engine, n_points: int = DEFAULT_POINTS) -> tuple[jax.
 
 def periodic_slope(p) -> jax.Array:
     """Periodic central difference (p_{k+1} - p_{k-1}) / (2 h) over 4 pi [Pa/rad]."""
-    h = 4.0 * math.pi / p.shape[-1]
+    h = kin.CYCLE / p.shape[-1]
     return (jnp.roll(p, -1, axis=-1) - jnp.roll(p, 1, axis=-1)) / (2.0 * h)
 
 
@@ -277,7 +271,7 @@ def _set_heat_release(engine: Engine, value) -> Engine:
 
 @eqx.filter_jit
 def _solve_heat_release(engine: Engine, friction_work, n_points: int) -> jax.Array:
-    target = 4.0 * jnp.pi * engine.operating.load_torque + friction_work
+    target = kin.CYCLE * engine.operating.load_torque + friction_work
 
     def work_of(q):
         return indicated_work(_set_heat_release(engine, q), n_points)

@@ -226,16 +226,12 @@ def conrod_angle(engine: Engine, c: dict) -> jax.Array:
 
 
 def _piston_point_from_pin(engine: Engine, pin, tilt, z, x_from_axis=0.0) -> jax.Array:
-    """`piston_point` from the pin centre (x, y) [m] and the tilt [rad] (`rod_ends`)."""
+    """A point of the piston at height z above the pin and x_from_axis from the piston
+    axis, m, from the pin centre (x, y) [m] and the tilt [rad] (`rod_ends`): the piston
+    rotates about the pin by the tilt (exact rotation)."""
     local = jnp.stack([x_from_axis - engine.geometry.pin_offset, jnp.asarray(z)])
     # tilt > 0 moves points above the pin toward +x: a clockwise rotation about +z
     return pin + _rot(-tilt, local)
-
-
-def piston_point(engine: Engine, c: dict, z, x_from_axis=0.0) -> jax.Array:
-    """A point of the piston at height z above the pin and x_from_axis from the piston
-    axis, m. The piston rotates about the pin by `tilt` (exact rotation)."""
-    return _piston_point_from_pin(engine, gudgeon_pin(engine, c), c["tilt"], z, x_from_axis)
 
 
 def crank_cg(engine: Engine, c: dict) -> jax.Array:

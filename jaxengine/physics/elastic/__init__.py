@@ -1,4 +1,4 @@
-"""Elastic bodies: 3D beam finite elements and Craig–Bampton reduction (MODEL.md §4).
+"""Elastic bodies: 3D beam finite elements and Craig–Bampton reduction (seed §2.1).
 
 ``beam`` builds frame-element stiffness and mass matrices, ``craig_bampton`` reduces them to
 interface DOFs plus fixed-interface modes, ``components`` builds the crankshaft and the

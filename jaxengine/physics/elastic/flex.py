@@ -130,9 +130,6 @@ def crank_modes(crank: ElasticCrank, crank_radius, bearing_positions) -> CrankMo
 
 # --- the elastic connecting rod ------------------------------------------------------
 
-ROD_INTERFACE = ("big_end", "small_end")
-"""Interface nodes of the connecting rod (its first and last beam node)."""
-
 _IN_PLANE = np.array([0, 1, 5])  # u_x, u_y, theta_z of a node: the mechanism's plane
 
 

@@ -212,7 +212,7 @@ def conjunction_friction(
     Both forces are signed along `sliding_speed` U (the velocity of one surface relative to
     the other); the body moving with +U relative to its counterface feels -(viscous + boundary).
 
-    mode="smooth" (default, MODEL.md 3.4), odd and smooth in U:
+    mode="smooth" (default), odd and smooth in U:
 
         viscous  = tau0 asinh(eta U / (h tau0)) * max(A - A_a, 0)
         boundary = (tau0 A_a + varsigma W_a) tanh(U / speed_scale)
@@ -228,7 +228,7 @@ def conjunction_friction(
     lam > 3: viscous = eta U A / h (Newtonian), boundary = 0; otherwise
     boundary = (tau0 A_a + varsigma W_a) sign(U) (eq 8), and viscous = eta U A / h if
     |eta U / h| <= tau0, else tau0 A sign(U) (eq 10 with the pressure slope gamma_s taken
-    as 0, MODEL.md 3.4: the shear stress saturates at the Eyring stress). It needs `lam`.
+    as 0: the shear stress saturates at the Eyring stress). It needs `lam`.
 
     Args:
         viscosity: dynamic viscosity eta, Pa s.

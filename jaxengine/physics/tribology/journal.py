@@ -173,6 +173,44 @@ def journal_asperity_area(radius, length, clearance, eccentricity_ratio, roughne
     return band * full / jnp.sqrt(band**2 + full**2)
 
 
+def _centre_frame(ex, ey, vx, vy, clearance):
+    """The journal centre's regularised distance |e|_r = sqrt(|e|^2 + (1e-6 c)^2) [m], its
+    direction n = e / |e|_r (x, y) [-], eps = |e|_r / c [-], and the centre velocity's
+    components along n and along z x n [m/s]."""
+    norm = jnp.sqrt(ex**2 + ey**2 + (_CENTRE_SCALE * clearance) ** 2)
+    nx, ny = ex / norm, ey / norm
+    eps = norm / clearance
+    v_r = vx * nx + vy * ny
+    v_t = -vx * ny + vy * nx
+    return norm, nx, ny, eps, v_r, v_t
+
+
+def _friction_torque(viscosity, omega, bearing, eps, contact, mode, speed_scale):
+    """Friction torque on the journal [N m], opposing its rotation: Petrov's film shear
+    (seed eq 5) plus the boundary friction tau0 A_a + varsigma W_a of `conjunction_friction`.
+    `bearing` is (radius, length, clearance) [m], `contact` (lam [-], A_a [m^2], W_a [N],
+    tau0 [Pa], varsigma [-])."""
+    radius, length, clearance = bearing
+    lam, a_a, w_a, eyring_stress, boundary_coefficient = contact
+    u_j = omega * radius
+    viscous = _petrov_signed(viscosity, omega, radius, length, clearance, eps)
+    # Only the boundary part is taken: the film's viscous shear is Petrov's (seed eq 5).
+    _, boundary = conjunction_friction(
+        viscosity,
+        u_j,
+        clearance,
+        0.0,
+        a_a,
+        w_a,
+        eyring_stress,
+        boundary_coefficient,
+        mode=mode,
+        speed_scale=speed_scale,
+        lam=lam,
+    )
+    return -(viscous + boundary) * radius
+
+
 def journal_bearing(
     viscosity,
     omega,
@@ -222,11 +260,7 @@ def journal_bearing(
         JournalResult.
     """
     c = clearance
-    norm = jnp.sqrt(ex**2 + ey**2 + (_CENTRE_SCALE * c) ** 2)
-    nx, ny = ex / norm, ey / norm
-    eps = norm / c
-    v_r = vx * nx + vy * ny
-    v_t = -vx * ny + vy * nx
+    norm, nx, ny, eps, v_r, v_t = _centre_frame(ex, ey, vx, vy, c)
     k = viscosity * radius * length**3 / (2.0 * c**2)
     i_cos, i_sin = arc_integrals(cap_eccentricity(eps), eps * omega - 2.0 * v_t / c, 2.0 * v_r / c)
     isotropic = math.pi * k / c * (1.0 - nx**2 - ny**2)
@@ -242,23 +276,8 @@ def journal_bearing(
     force_x = f_r * nx - f_t * ny - isotropic * vx
     force_y = f_r * ny + f_t * nx - isotropic * vy
 
-    u_j = omega * radius
-    viscous = _petrov_signed(viscosity, omega, radius, length, c, eps)
-    # Only the boundary part is taken: the film's viscous shear is Petrov's (seed eq 5).
-    _, boundary = conjunction_friction(
-        viscosity,
-        u_j,
-        c,
-        0.0,
-        a_a,
-        w_a,
-        eyring_stress,
-        boundary_coefficient,
-        mode=friction_mode,
-        speed_scale=speed_scale,
-        lam=lam,
-    )
-    torque = -(viscous + boundary) * radius
+    bearing, contact = (radius, length, c), (lam, a_a, w_a, eyring_stress, boundary_coefficient)
+    torque = _friction_torque(viscosity, omega, bearing, eps, contact, friction_mode, speed_scale)
     load = jnp.sqrt(force_x**2 + force_y**2 + load_floor**2)
     return JournalResult(
         force_x=force_x,

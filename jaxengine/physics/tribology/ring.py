@@ -332,6 +332,24 @@ def _smooth_clip_angle(x, lo, hi, width):
     return lo + width * jax.nn.softplus((x - lo) / width)
 
 
+def _wetted_face(h, u, crown_radius, face_width):
+    """The rupture angle xb_r = u - pi/2 [rad] of `rupture_angle`'s u, the wetted width [m]
+    of the parabolic face h = h_m (1 + tan^2 xb), x = a tan xb, a = sqrt(2 R h_m), from its
+    inlet edge xb_1 = -atan(B / 2a) to xb_r (clipped smoothly to the far edge), and the
+    Couette film [m] of that arc, h_eff = width / int dx/h
+    = h_m (tan xb_2 - tan xb_1) / (xb_2 - xb_1)."""
+    a = jnp.sqrt(2.0 * crown_radius * h)
+    edge = jnp.arctan(0.5 * face_width / a)
+    xb_r = u - 0.5 * math.pi
+    xb_2 = _smooth_clip_angle(xb_r, -edge, edge, 1e-3)
+    width = a * (jnp.tan(xb_2) + jnp.tan(edge))
+    # h_eff -> h sec^2 xb_1 as the wetted arc closes (double where: both branches finite).
+    arc = xb_2 + edge
+    open_arc = arc > 1e-9
+    ratio = width / (a * jnp.where(open_arc, arc, 1.0))
+    return xb_r, width, h * jnp.where(open_arc, ratio, 1.0 / jnp.cos(edge) ** 2)
+
+
 def ring_conjunction(
     viscosity,
     sliding_speed,
@@ -378,16 +396,7 @@ def ring_conjunction(
     )
     a_a = asperity_area(lam, area, surfaces.eta_sigma_beta)
 
-    a = jnp.sqrt(2.0 * ring.crown_radius * h)
-    edge = jnp.arctan(0.5 * ring.face_width / a)
-    xb_r = u - 0.5 * math.pi
-    xb_2 = _smooth_clip_angle(xb_r, -edge, edge, 1e-3)
-    width = a * (jnp.tan(xb_2) + jnp.tan(edge))
-    # h_eff = h (tan xb_2 - tan xb_1) / (xb_2 - xb_1) -> h sec^2 xb_1 as the wetted arc closes.
-    arc = xb_2 + edge
-    open_arc = arc > 1e-9
-    ratio = width / (a * jnp.where(open_arc, arc, 1.0))
-    h_eff = h * jnp.where(open_arc, ratio, 1.0 / jnp.cos(edge) ** 2)
+    xb_r, width, h_eff = _wetted_face(h, u, ring.crown_radius, ring.face_width)
     viscous, boundary = conjunction_friction(
         viscosity,
         sliding_speed,
@@ -419,7 +428,7 @@ def ring_conjunction(
 
 
 def ring_back_pressure(gas_pressure, crankcase_pressure, sliding_speed, switch_speed=0.05):
-    """Pressure behind the ring [Pa]: the groove flank it sits on (MODEL.md 1, seed Fig 14).
+    """Pressure behind the ring [Pa]: the groove flank it sits on (seed Fig 14).
 
     On up-strokes (U > 0) the ring rests on the lower flank and the cylinder gas reaches its
     back; on down-strokes it rests on the upper flank and sees the crankcase. The change at

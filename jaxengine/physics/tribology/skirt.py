@@ -98,8 +98,8 @@ def _cumulative_simpson(f, dz):
     Node values by Simpson per segment; midpoint values by the quadratic-interpolation
     half-segment rule dz/24 (5 f0 + 8 fm - f1). Returns the same shape as f (last axis).
     One product with a constant matrix (`_cumulative_simpson_matrix`), not strided
-    slices and a cumulative sum, whose loop fusions were most of the skirt law's cost in
-    a vmapped sweep's Jacobian (docs/performance.md, "The batched step (session 20)").
+    slices and a cumulative sum, whose loop fusions would be most of the skirt law's cost
+    in a vmapped sweep's Jacobian (docs/performance.md).
     """
     return (f @ _cumulative_simpson_matrix(f.shape[-1])) * dz
 
@@ -202,12 +202,9 @@ def skirt_side(
 
         force_x = -s W int (p + p_a) dz,   moment = -s W int z (p + p_a) dz.
 
-    Friction: local Newtonian shear on the skirt surface, Couette plus Poiseuille,
+    Friction (`_skirt_friction`): local Newtonian shear, Couette plus Poiseuille,
     tau_N = eta U / h - (h/2) dp+/dz (p+ the clipped pressure: no pressure gradient in the
-    cavitated zone), limited by Eyring tau = tau0 asinh(tau_N / tau0), over the whole width
-    and length less the asperity area fraction (the seed's skirt stays flooded: the oil
-    film is sheared over the whole face even where its pressure is ambient); plus boundary
-    friction (tau0 A_a + varsigma W_a) tanh(U / speed_scale), as contact.conjunction_friction.
+    cavitated zone), Eyring-limited, plus boundary friction.
 
     The film is floored smoothly at 0.05 sigma in the Reynolds equation so the solution
     stays finite as the film closes; the asperity load, evaluated on the raw film, then
@@ -228,42 +225,23 @@ def skirt_side(
     Returns:
         SkirtResult.
     """
-    z, h_geo, h, p, dpdz = skirt_pressure(
-        side,
-        viscosity,
-        piston_velocity,
-        lateral,
-        tilt,
-        lateral_velocity,
-        tilt_rate,
-        skirt,
-        n_grid,
-    )
+    motion = (lateral, tilt, lateral_velocity, tilt_rate)
+    z, h_geo, h, p, dpdz = skirt_pressure(side, viscosity, piston_velocity, *motion, skirt, n_grid)
     dz = skirt.length / n_grid
-    width, sigma, e_mod = skirt.width, skirt.roughness, skirt.composite_modulus
-    esb, sob = surfaces.eta_sigma_beta, surfaces.sigma_over_beta
-    tau0, varsigma = surfaces.eyring_stress, surfaces.boundary_coefficient
     side_e = jnp.asarray(side, jnp.float64)
     eta = jnp.asarray(viscosity, jnp.float64)[..., None]
     u = -jnp.asarray(piston_velocity, jnp.float64)
 
     p_pos, dclip = smooth_positive(p, pressure_smoothing)
-    lam = h_geo / jnp.asarray(sigma)[..., None]
-    k_load = (16.0 * math.sqrt(2.0) / 15.0) * math.pi * esb**2 * jnp.sqrt(sob) * e_mod
-    p_asp = jnp.asarray(k_load)[..., None] * greenwood_tripp_F(2.5, lam)
-    area_frac = jnp.asarray(math.pi**2 * esb**2)[..., None] * greenwood_tripp_F(2, lam)
+    p_asp, area_frac = _asperity_pressure(h_geo, skirt, surfaces)
 
-    w_e = jnp.asarray(width)
+    w_e = jnp.asarray(skirt.width)
     hydro = w_e * _simpson(p_pos, dz)
     asperity = w_e * _simpson(p_asp, dz)
     moment_total = w_e * _simpson(z * (p_pos + p_asp), dz)
 
     tau_n = eta * u[..., None] / h - 0.5 * h * dpdz * dclip
-    tau0_e = jnp.asarray(tau0)[..., None]
-    tau_v = tau0_e * jnp.arcsinh(tau_n / tau0_e)
-    viscous = w_e * _simpson(tau_v * jnp.maximum(1.0 - area_frac, 0.0), dz)
-    boundary_mag = w_e * _simpson(tau0_e * area_frac + varsigma * p_asp, dz)
-    friction = viscous + boundary_mag * jnp.tanh(u / speed_scale)
+    friction = _skirt_friction(tau_n, u, p_asp, area_frac, w_e, dz, surfaces, speed_scale)
 
     min_film, squeeze = _min_film(side_e, lateral, tilt, lateral_velocity, tilt_rate, skirt)
     load = hydro + asperity
@@ -279,6 +257,36 @@ def skirt_side(
         squeeze_roll=squeeze / jnp.sqrt(u**2 + speed_scale**2),
         power_loss=friction * u,
     )
+
+
+def _asperity_pressure(h_geo, skirt: params.Skirt, surfaces: params.Surfaces):
+    """Greenwood-Tripp asperity pressure p_a = K E' F_{5/2}(h / sigma) [Pa] and real-area
+    fraction A_a / A = pi^2 (eta sigma beta)^2 F_2(h / sigma) [-] on the geometric film
+    h_geo [m] (K as in `contact.asperity_load`)."""
+    esb, sob = surfaces.eta_sigma_beta, surfaces.sigma_over_beta
+    lam = h_geo / jnp.asarray(skirt.roughness)[..., None]
+    k_load = (16.0 * math.sqrt(2.0) / 15.0) * math.pi * esb**2 * jnp.sqrt(sob)
+    k_load = k_load * skirt.composite_modulus
+    p_asp = jnp.asarray(k_load)[..., None] * greenwood_tripp_F(2.5, lam)
+    area_frac = jnp.asarray(math.pi**2 * esb**2)[..., None] * greenwood_tripp_F(2, lam)
+    return p_asp, area_frac
+
+
+def _skirt_friction(tau_n, u, p_asp, area_frac, width, dz, surfaces: params.Surfaces, speed_scale):
+    """Skirt friction [N] along the sliding velocity u [m/s].
+
+    The Eyring-limited shear tau0 asinh(tau_N / tau0) of the local Newtonian shear tau_N
+    [Pa] over the whole width and length less the asperity area fraction (the seed's skirt
+    stays flooded: the oil film is sheared over the whole face even where its pressure is
+    ambient), plus boundary friction (tau0 A_a + varsigma W_a) tanh(u / speed_scale), as
+    `contact.conjunction_friction`; each integrated over the length (Simpson, segments of
+    dz [m]) times the width [m]."""
+    tau0_e = jnp.asarray(surfaces.eyring_stress)[..., None]
+    tau_v = tau0_e * jnp.arcsinh(tau_n / tau0_e)
+    viscous = width * _simpson(tau_v * jnp.maximum(1.0 - area_frac, 0.0), dz)
+    boundary = tau0_e * area_frac + surfaces.boundary_coefficient * p_asp
+    boundary_mag = width * _simpson(boundary, dz)
+    return viscous + boundary_mag * jnp.tanh(u / speed_scale)
 
 
 def _min_film(side, lateral, tilt, lateral_velocity, tilt_rate, skirt: params.Skirt):
@@ -298,10 +306,7 @@ def _min_film(side, lateral, tilt, lateral_velocity, tilt_rate, skirt: params.Sk
     z_v = jnp.where(has_vertex, z_mid + side * tilt * half**2 / (2.0 * b_safe), z1)
     z_v = jnp.clip(z_v, z1, z2)
     candidates = jnp.stack(jnp.broadcast_arrays(z1, z2, z_v), axis=-1)
-    side_e, x_e, t_e, xd_e, td_e = (
-        jnp.asarray(a, jnp.float64)[..., None]
-        for a in (side, lateral, tilt, lateral_velocity, tilt_rate)
-    )
+    side_e, x_e, t_e = (jnp.asarray(a, jnp.float64)[..., None] for a in (side, lateral, tilt))
     h = skirt_film(candidates, side_e, x_e, t_e, c, b, z_mid, half)
     idx = jnp.argmin(h, axis=-1)
     z_star = jnp.take_along_axis(candidates, idx[..., None], axis=-1)[..., 0]

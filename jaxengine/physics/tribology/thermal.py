@@ -1,6 +1,6 @@
 """Thermal effects in a lubricated conjunction: Vogel viscosity and the film heat balance.
 
-Seed eqs 13-15 (MODEL.md 3.5). Per unit length of contact, viscous heating equals
+Seed eqs 13-15. Per unit length of contact, viscous heating equals
 convection by the flow plus conduction across the film (linear temperature profile):
 
     eta(theta_e) U^2 B / h = rho |U| C_p h dT / 4 + k dT B / (2 h),
@@ -77,6 +77,34 @@ def _newton_from_zero(residual, slope, shape):
     return x
 
 
+def _temperature_rise(t_in, shear, removal, va, vb, vc):
+    """The root dT >= 0 [K] of g(dT) = dT - eta(theta_in + dT/2) shear / removal, with the
+    Vogel eta(theta) [Pa s] of constants va, vb, vc, shear = U^2 B / h [W/m per Pa s] and
+    removal = D [W/(m K)] (`thermal_viscosity`): Newton from 0, its derivative by the
+    implicit function theorem (`jax.lax.custom_root`)."""
+
+    def eta_at(dt):
+        return vogel_viscosity(t_in + 0.5 * dt, a=va, b=vb, c=vc)
+
+    def residual(dt):
+        return dt - eta_at(dt) * shear / removal
+
+    def slope(dt):
+        # d eta / d theta = -b eta / (theta + 273 - c)^2, and d theta / d dT = 1/2.
+        theta_k = t_in + 0.5 * dt + _KELVIN - vc
+        return 1.0 + 0.5 * vb * eta_at(dt) / theta_k**2 * shear / removal
+
+    def solve(f, x0):
+        del f, x0
+        return _newton_from_zero(residual, slope, shear.shape)
+
+    def tangent_solve(g, y):
+        # g is the (diagonal, elementwise) linearised residual: its diagonal is g(ones).
+        return y / g(jnp.ones_like(y))
+
+    return jax.lax.custom_root(residual, jnp.zeros(shear.shape), solve, tangent_solve)
+
+
 def thermal_viscosity(
     sliding_speed,
     film,
@@ -134,27 +162,8 @@ def thermal_viscosity(
     removal = rho * u_abs * cp * h / 4.0 + k * bw / (2.0 * h)  # W/(m K)
     shear = u**2 * bw / h  # W/m per Pa s
 
-    def eta_at(dt):
-        return vogel_viscosity(t_in + 0.5 * dt, a=va, b=vb, c=vc)
-
-    def residual(dt):
-        return dt - eta_at(dt) * shear / removal
-
-    def slope(dt):
-        # d eta / d theta = -b eta / (theta + 273 - c)^2, and d theta / d dT = 1/2.
-        theta_k = t_in + 0.5 * dt + _KELVIN - vc
-        return 1.0 + 0.5 * vb * eta_at(dt) / theta_k**2 * shear / removal
-
-    def solve(f, x0):
-        del f, x0
-        return _newton_from_zero(residual, slope, u.shape)
-
-    def tangent_solve(g, y):
-        # g is the (diagonal, elementwise) linearised residual: its diagonal is g(ones).
-        return y / g(jnp.ones_like(y))
-
-    dt = jax.lax.custom_root(residual, jnp.zeros(u.shape), solve, tangent_solve)
-    eta = eta_at(dt)
+    dt = _temperature_rise(t_in, shear, removal, va, vb, vc)
+    eta = vogel_viscosity(t_in + 0.5 * dt, a=va, b=vb, c=vc)
     return ThermalResult(
         viscosity=eta,
         temperature_rise=dt,
