@@ -26,7 +26,7 @@ FAST = dict(RING_ONLY)
 # The gradient checks need the solver's noise far below the finite-difference signal: the
 # ring loss is ~0.7 J read from an energy accumulator scaled by ~500 J, so rtol = atol =
 # 1e-10 (measured: FD of the ring loss at 1e-11 and the AD at 1e-9 agree to 1e-4 rel).
-ACCURATE = dict(RING_ONLY, rtol=1e-10, atol=1e-10)
+ACCURATE = dict(RING_ONLY, solver=je.Rodas4(rtol=1e-10, atol=1e-10))
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +104,7 @@ def test_latin_hypercube_is_stratified(engine):
 # measured at rtol = atol = 1e-12 (ring tensions 1.0, 1.5, 2.0e5 Pa): loss 4e-11, film
 # ratio 1.8e-10, asperity peak 6.2e-10 relative (at 1e-10: up to 7e-9; at 1e-11: up to
 # 1.3e-9). Checked at 5e-9: eight times the largest difference measured.
-TIGHT = dict(RING_ONLY, rtol=1e-12, atol=1e-12)
+TIGHT = dict(RING_ONLY, solver=je.Rodas4(rtol=1e-12, atol=1e-12))
 
 
 def test_sweep_equals_single_simulations(engine):
@@ -139,7 +139,7 @@ def test_sweep_interrupted_and_resumed_matches(engine, tmp_path):
 
 def test_sweep_reports_failed_members(engine):
     # max_steps=20 cannot integrate a cycle: every member must come back with ok False
-    bad = dict(FAST, max_steps=20)
+    bad = dict(FAST, solver=je.Rodas4(max_steps=20))
     data = sweep(engine, ["ring_tension"], [[1.5e5], [1.6e5]], options=bad, chunk=2)
     assert data["done"].all() and not data["ok"].any()
 

@@ -30,7 +30,7 @@ COMMON = textwrap.dedent(
     engine = je.presets.ricardo_e6()
     t = float(je.get_param(engine, "ring_tension"))
     designs = np.linspace(0.8 * t, 1.2 * t, 6)[:, None]
-    options = dict(RING_ONLY, rtol=1e-6, atol=1e-6)
+    options = dict(RING_ONLY, solver=je.Rodas4(rtol=1e-6, atol=1e-6))
 
     def run(**kw):
         return sweep(engine, ["ring_tension"], designs, options=options, chunk=2, **kw)
