@@ -75,8 +75,8 @@ def _drive(model: Model) -> str:
 def _deprecated(old: dict, stacklevel: int) -> None:
     if old:
         warnings.warn(
-            f"the keyword arguments {', '.join(old)} are deprecated; give the options as "
-            f"objects: {replacement_hint(old)} (jaxengine.options)",
+            f"deprecated keyword arguments {', '.join(old)}; give the options as objects: "
+            f"{replacement_hint(old)} (jaxengine.options)",
             DeprecationWarning,
             stacklevel=stacklevel + 1,
         )
@@ -92,8 +92,8 @@ def _options(given: dict, cycles, old: dict) -> dict:
             given = {**given, family: None}
     if cycles is not None and given["run"] is not None:
         raise ValueError(f"cycles={cycles} and run=: give one (run=Transient(cycles={cycles}))")
-    _deprecated(old, stacklevel=3)  # the caller of simulate
     translated = options_from_keywords(dict(old), cycles)
+    _deprecated(old, stacklevel=3)  # the caller of simulate
     options = {}
     for family, (kind, default, allowed) in _FAMILIES.items():
         value = given[family]
@@ -144,8 +144,8 @@ def orbit_start_size(engine: Engine, model: Model | None = None, **old) -> int:
     """Length of `Result.orbit_start` (`Periodic(start=...)`) for runs of this `Model`.
     The keyword form of earlier releases (`secondary_motion=False`, ...; keywords of
     other options are ignored) is deprecated."""
-    _deprecated(old, stacklevel=2)
     flags = {k: old[k] for k in OLD_KEYWORDS["model"] if k in old}
+    _deprecated(old, stacklevel=2)
     if flags and model is not None:
         raise ValueError(f"model= and {', '.join(flags)}: the same option given twice")
     if flags:

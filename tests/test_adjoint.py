@@ -97,7 +97,7 @@ def test_discrete_adjoint_is_rejected_for_other_solvers():
             je.simulate(engine, cycles=1, solver=solver, adjoint=je.DiscreteAdjoint())
     with pytest.raises(ValueError, match=re.escape(discrete)):  # periodic runs: implicit
         je.simulate(engine, solver=je.Ros34PW2(), adjoint=je.DiscreteAdjoint())
-    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match="adjoint="):
+    with pytest.raises(ValueError, match="adjoint="):
         je.simulate(engine, cycles=1, solver="ros34pw2", adjoint="backsolve")
 
 

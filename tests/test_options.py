@@ -74,9 +74,10 @@ def test_options_are_static_and_hashable():
 def test_wrong_family_and_both_forms_are_rejected(engine):
     with pytest.raises(ValueError, match=re.escape("solver=Output(): allowed Rodas4(...)")):
         je.simulate(engine, solver=je.Output())
-    with pytest.raises(ValueError, match="the same option given twice; give solver="):
+    twice = "the same option given twice; give {}="
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match=twice.format("solver")):
         je.simulate(engine, solver=je.Rodas4(), rtol=1e-7)
-    with pytest.raises(ValueError, match="the same option given twice; give model="):
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match=twice.format("model")):
         je.simulate(engine, model=RING_ONLY, secondary_motion=False)
     with pytest.raises(ValueError, match=re.escape("give one (run=Transient(cycles=2))")):
         je.simulate(engine, run=je.Periodic(), cycles=2)

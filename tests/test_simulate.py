@@ -240,10 +240,7 @@ def test_rosenbrock_w_agrees(engine, foundation, periodic):
 def test_bad_jacobian_age_is_rejected(engine):
     with pytest.raises(ValueError, match="Ros34PW2.jacobian_age=0: allowed an integer >= 1"):
         je.Ros34PW2(jacobian_age=0)
-    with (
-        pytest.warns(DeprecationWarning),
-        pytest.raises(ValueError, match="jacobian_age=2: only solver='ros34pw2'"),
-    ):
+    with pytest.raises(ValueError, match="jacobian_age=2: only solver='ros34pw2'"):
         je.simulate(engine, jacobian_age=2)
 
 
@@ -253,10 +250,7 @@ def test_bad_checkpoints_are_rejected():
 
 
 def test_bad_tangent_pass_is_rejected(engine):
-    with (
-        pytest.warns(DeprecationWarning),
-        pytest.raises(ValueError, match="tangent_pass='reverse': allowed"),
-    ):
+    with pytest.raises(ValueError, match="tangent_pass='reverse': allowed"):
         je.simulate(engine, tangent_pass="reverse")
 
 
@@ -378,10 +372,7 @@ def test_reverse_gradient_does_not_depend_on_checkpoints(engine, foundation):
 
 
 def test_unknown_solver_is_rejected(engine, foundation):
-    with (
-        pytest.warns(DeprecationWarning),
-        pytest.raises(ValueError, match="solver='euler': allowed"),
-    ):
+    with pytest.raises(ValueError, match="solver='euler': allowed"):
         je.simulate(engine, solver="euler")
     with pytest.raises(ValueError, match="solver=3: allowed Rodas4"):
         je.simulate(engine, **{**foundation, "solver": 3})
