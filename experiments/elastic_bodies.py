@@ -26,6 +26,7 @@ import numpy as np
 
 import jaxengine as je
 from jaxengine import plotting
+from jaxengine.physics.elastic import flex
 from jaxengine.result import energy_balance_residual, engine_order_spectrum
 from optim.records import write_json
 
@@ -91,11 +92,14 @@ def main(argv=None) -> int:
         runs[name] = result
         times[name] = dict(first_call_s=first, second_call_s=second)
         print(f"{name}: total friction {float(result.losses['total']):.6f} J/cycle ({first:.0f} s)")
-    crank = je.elastic.flex.crank_modes(
+    crank = flex.crank_modes(
         both_engine.crankshaft, both_engine.geometry.crank_radius, both_engine.bearings.positions
     )
-    rod = je.elastic.flex.rod_modes(both_engine.connecting_rod, both_engine.geometry.conrod_length)
-    losses = {n: {k: float(v) for k, v in r.losses.items()} for n, r in runs.items()}
+    rod = flex.rod_modes(both_engine.connecting_rod, both_engine.geometry.conrod_length)
+    # friction per conjunction and the energy balance's other terms, J per cycle
+    losses = {
+        n: {k: float(v) for k, v in {**r.losses, **r.energy}.items()} for n, r in runs.items()
+    }
     conjunctions = [
         k for k in losses["rigid"] if k in ("total", "ring") or k.startswith(("skirt_", "bearing"))
     ]

@@ -33,7 +33,7 @@ def losses_at(engine, offset_m: float, cycles: int, periodic: bool, rtol: float)
     out = {k: float(result.losses[k]) for k in KEYS}
     out["skirt_total"] = out["skirt_thrust"] + out["skirt_antithrust"]
     out["bearings_total"] = out["bearing1"] + out["bearing2"] + out["bearing3"]
-    out["kinetic_energy_change"] = float(result.losses["kinetic_energy_change"])
+    out["kinetic_energy_change"] = float(result.energy["kinetic_energy_change"])
     return out
 
 

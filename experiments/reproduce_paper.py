@@ -70,7 +70,8 @@ def _channels(result) -> dict[str, np.ndarray]:
 
 
 def _losses(result) -> dict[str, float]:
-    return {k: float(v) for k, v in result.losses.items()}
+    """Friction per conjunction and the energy balance's other terms, J per cycle."""
+    return {k: float(v) for k, v in {**result.losses, **result.energy}.items()}
 
 
 def _distance(theta, centre) -> np.ndarray:

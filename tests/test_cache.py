@@ -22,9 +22,8 @@ from jaxengine.numerics import diffrax_checks as _diffrax
 
 
 def _foundation_loss(engine, foundation, x):
-    return je.simulate(je.with_params(engine, crank_offset=x), cycles=1, **foundation).losses[
-        "gas_work"
-    ]
+    design = je.with_params(engine, crank_offset=x)
+    return je.simulate(design, run=je.Transient(cycles=1), **foundation).energy["gas_work"]
 
 
 def test_cycle_program_has_no_host_callbacks(engine, foundation):
@@ -96,11 +95,12 @@ _SECOND_PROCESS = textwrap.dedent(
     import jaxengine as je
     enable_compilation_cache()
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # small programs too
+    model = je.Model(secondary_motion=False, journal_motion=False, conjunctions=False)
     r = je.simulate(
-        je.presets.ricardo_e6(), cycles=1, secondary_motion=False, journal_motion=False,
-        conjunctions=False, n_save=90,
+        je.presets.ricardo_e6(), run=je.Transient(cycles=1), model=model,
+        output=je.Output(n_save=90),
     )
-    print(repr(float(r.losses["gas_work"])), " ".join(sorted(loaded)))
+    print(repr(float(r.energy["gas_work"])), " ".join(sorted(loaded)))
     """
 )
 
