@@ -55,21 +55,16 @@ def mechanism_of(engine: Engine, model: Model | None = None) -> Mechanism:
     """The degrees of freedom `simulate` integrates for this engine and `Model`."""
     model = Model() if model is None else model
     crank, rod = engine.crankshaft, engine.connecting_rod
+    elastic_crank = model.elastic and model.journal_motion and crank is not None
     return Mechanism(
         secondary_motion=model.secondary_motion,
         journal_motion=model.journal_motion,
         conjunctions=model.conjunctions,
         skirt_friction_moment=model.skirt_friction_moment,
-        crank_modes=crank.modes
-        if model.elastic and model.journal_motion and crank is not None
-        else 0,
+        crank_modes=crank.modes if elastic_crank else 0,
         elastic_rod=model.elastic and rod is not None,
         rod_modes=rod.modes if model.elastic and rod is not None else 0,
     )
-
-
-def _drive(model: Model) -> str:
-    return "prescribed_speed" if model.prescribed_speed else "dynamometer"
 
 
 def _deprecated(old: dict, stacklevel: int) -> None:
@@ -182,8 +177,7 @@ def simulate(
         throw: raise `SimulationError` (with the crank angle and the reason) on a solver
             failure when values are concrete; False returns the Result with `ok` False.
         cycles: N: the same as `run=Transient(cycles=N)`.
-        **old_keywords: the keyword form of earlier releases (`rtol=`, `solver="ros34pw2"`,
-            `secondary_motion=False`, ...: `options.OLD_KEYWORDS`), deprecated.
+        **old_keywords: the deprecated keyword form (`rtol=`, `solver="ros34pw2"`, ...).
 
     Returns:
         Result with channels on the uniform grid of the kept cycle, the friction losses
@@ -194,7 +188,8 @@ def simulate(
     run, model, solver = options["run"], options["model"], options["solver"]
     _check_together(run, solver, options["adjoint"])
     validate(engine)
-    mechanism, drive = mechanism_of(engine, model), _drive(model)
+    mechanism = mechanism_of(engine, model)
+    drive = "prescribed_speed" if model.prescribed_speed else "dynamometer"
     numerics = numerics_of(run, solver, options["adjoint"], options["output"])
     if isinstance(run, Periodic):
         start = _checked_start(run.start, mechanism)
