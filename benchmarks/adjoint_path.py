@@ -6,8 +6,8 @@ Not a timed test: run it by hand,
 
 On scipy_baseline's cycle (the coupled E6 from its start state, 14 design parameters),
 at each tolerance: the discrete adjoint (`gradient_modes.adjoint_friction`, what
-`je.simulate(adjoint="discrete")` runs: ROS34PW2, crank angle counted from the cycle's
-start) and reverse mode through diffrax's checkpointed loop over the SAME solve (the same
+`je.simulate(adjoint=je.DiscreteAdjoint())` runs: ROS34PW2, crank angle counted from the
+cycle's start) and reverse mode through diffrax's checkpointed loop over the SAME solve (the same
 field, solver, controller and start, so the same steps), each against the reference
 gradient of a gradient_ladder.py JSON (default: the committed ROS34PW2 run at rtol 1e-8),
 and the two against each other. Equal gradients with errors that jump between

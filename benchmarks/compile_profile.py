@@ -8,12 +8,13 @@ only once in a process), e.g.
     JAXENGINE_NO_CACHE=1 XLA_FLAGS=--xla_cpu_use_fusion_emitters=true \\
         .venv/bin/python benchmarks/compile_profile.py --model coupled   # XLA's new CPU emitters
 
-One transient cycle (`je.simulate(cycles=1)`, the model's default numerics) of the model
-of `cycle.py`; JAX's monitoring events give the durations by program. After the timed call
-it counts the equations of the vector field and of its Jacobian (`rodas.linearise`, what
-each Rosenbrock step traces) at the initial state: what tracing and differentiation
-produce, before XLA removes common subexpressions; and the Jacobian's equations by the
-jaxengine functions on their tracebacks (where the program's size comes from).
+One transient cycle (`je.simulate(run=je.Transient(cycles=1))`, the model's default
+numerics) of the model of `cycle.py`; JAX's monitoring events give the durations by program.
+After the timed call it counts the equations of the vector field and of its Jacobian
+(`rodas.linearise`, what each Rosenbrock step traces) at the initial state: what tracing and
+differentiation produce, before XLA removes common subexpressions; and the Jacobian's
+equations by the jaxengine functions on their tracebacks (where the program's size comes
+from).
 """
 
 from __future__ import annotations
@@ -126,7 +127,7 @@ def main() -> None:
     jax.monitoring.register_event_duration_secs_listener(listen)
     engine = engine_for(options.model)
     t0 = time.perf_counter()
-    result = je.simulate(engine, cycles=1, **MODELS[options.model])
+    result = je.simulate(engine, run=je.Transient(cycles=1), model=MODELS[options.model])
     jax.block_until_ready(result.losses["total"])
     first = time.perf_counter() - t0
     profile = {

@@ -5,7 +5,7 @@ Not a timed test: run it by hand,
     .venv/bin/python benchmarks/controller_study.py
 
 One coupled cycle from the start state of `scipy_baseline.py`, integrated as
-`simulate.integrate_cycle` does (`scipy_baseline._integrate`: same solver, t0, dt0,
+`numerics.cycle.integrate_cycle` does (`scipy_baseline._integrate`: same solver, t0, dt0,
 SaveAt) but with each PI(D) controller of CONTROLLERS (diffrax's PIDController: pcoeff,
 icoeff, dcoeff; safety 0.9, factormax 10 unless the row says otherwise) at each
 rtol = atol of RTOLS. Prints the

@@ -5,21 +5,21 @@ Not a timed test: run it by hand, e.g.
 
     .venv/bin/python benchmarks/cycle.py --model coupled --cycles 3 --periodic --gradient
 
-It prints one line per model (foundation; coupled; coupled-elastic-crank, -rod and -both: the
-coupled model with the elastic crankshaft and/or connecting rod of
+It prints one line per model (foundation; coupled; coupled-elastic-crank, -rod and -both:
+the coupled model with the elastic crankshaft and/or connecting rod of
 `presets.ricardo_e6(elastic_crank=..., elastic_rod=...)`, `--crank-modes` of the crank's
 modes kept; `--solver` picks the ODE solver, `--tangent-pass` how the periodic gradient's
-tangents are taken): the first call (compile + run) and then the
-mean wall time of the cycles that follow, with the accepted and rejected steps of the kept
-cycle and the energy terms; with --periodic the periodic orbit (first call and a second, warm call) and
-its shooting iterations; with --gradient `jax.grad` of the periodic total friction with
-respect to crank_offset, skirt_clearance, bearing_clearance and ring_tension (first call
-and warm call, and the ratio of the warm gradient to the warm periodic solve; with
-`--tangent-tol-ratio R ...` the gradient with the tangent pass at R times the tolerance,
-each R compiled once and then timed in two alternating rounds with a periodic solve,
-best of the rounds). Timings
-depend on the machine; the script records what it ran on. The first calls compile from
-scratch unless `--cache` turns on the persistent compilation cache the CLI uses.
+tangents are taken): the first call (compile + run) and then the mean wall time of the
+cycles that follow, with the accepted and rejected steps of the kept cycle, its friction
+losses and its energy-balance terms; with --periodic the periodic orbit (first call and a
+second, warm call) and its shooting iterations; with --gradient `jax.grad` of the periodic
+total friction with respect to crank_offset, skirt_clearance, bearing_clearance and
+ring_tension (first call and warm call, and the ratio of the warm gradient to the warm
+periodic solve; with `--tangent-tol-ratio R ...` the gradient with the tangent pass at R
+times the tolerance, each R compiled once and then timed in two alternating rounds with a
+periodic solve, best of the rounds). Timings depend on the machine; the script records what
+it ran on. The first calls compile from scratch unless `--cache` turns on the persistent
+compilation cache the CLI uses.
 """
 
 from __future__ import annotations
@@ -37,17 +37,20 @@ import jax
 
 import jaxengine as je
 from jaxengine.cache import enable_compilation_cache
-from jaxengine.numerics.cycle import SOLVERS, TANGENT_PASSES
 
-_COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
+_COUPLED = je.Model(secondary_motion=True, journal_motion=True, conjunctions=True)
 MODELS = {
-    "foundation": dict(secondary_motion=False, journal_motion=False, conjunctions=False),
+    "foundation": je.Model(secondary_motion=False, journal_motion=False, conjunctions=False),
     "coupled": _COUPLED,
     "coupled-elastic-crank": _COUPLED,
     "coupled-elastic-rod": _COUPLED,
     "coupled-elastic-both": _COUPLED,
 }
-"""Model name -> simulate options; the elastic ones differ in the engine (`ELASTIC`)."""
+"""Model name -> `je.Model`; the elastic ones differ in the engine (`ELASTIC`)."""
+
+SOLVERS = {"rodas4": je.Rodas4, "ros34pw2": je.Ros34PW2, "kvaerno5": je.Kvaerno5}
+TANGENT_PASSES = {"sensitivity": je.SensitivityTangents, "forward_mode": je.ForwardModeTangents}
+"""`--solver` and `--tangent-pass` names -> their option classes."""
 
 ELASTIC = {
     "coupled-elastic-crank": (True, False),
@@ -55,6 +58,17 @@ ELASTIC = {
     "coupled-elastic-both": (True, True),
 }
 """Model name -> (elastic crank, elastic rod) of the preset."""
+
+
+def options_for(model: str, rtol: float, solver: str) -> dict:
+    """`je.simulate`'s model= and solver= of the command line's names (throw=False)."""
+    return dict(model=MODELS[model], solver=SOLVERS[solver](rtol=rtol, atol=rtol), throw=False)
+
+
+def periodic_run(tangent_pass: str, tol_ratio: float | None = None) -> je.Periodic:
+    """The periodic run whose gradient takes its tangents by `tangent_pass` at `tol_ratio`
+    times the solver's tolerances (None: the pass's default)."""
+    return je.Periodic(tangents=TANGENT_PASSES[tangent_pass](tol_ratio=tol_ratio))
 
 
 def engine_for(model: str, crank_modes: int | None = None):
@@ -76,12 +90,14 @@ def _timed(f, *args):
     return out, time.perf_counter() - t0
 
 
-def periodic(engine, options: dict) -> dict:
+def periodic(engine, options: dict, tangent_pass: str) -> dict:
+    run = periodic_run(tangent_pass)
+
     def solve():
-        return je.simulate(engine, **options).losses
+        return je.simulate(engine, run=run, **options).losses
 
     _, first = _timed(solve)
-    result, warm = _timed(lambda: je.simulate(engine, **options))
+    result, warm = _timed(lambda: je.simulate(engine, run=run, **options))
     return {
         "periodic_first_call_s (compile + solve)": round(first, 1),
         "periodic_warm_s": round(warm, 2),
@@ -91,19 +107,20 @@ def periodic(engine, options: dict) -> dict:
     }
 
 
-def _periodic_total(engine, options: dict):
-    """(the engine's values of GRADIENT_PARAMS, total(x, **more options): the periodic
-    total friction [J] of the engine with x set)."""
+def _periodic_total(engine, options: dict, tangent_pass: str):
+    """(the engine's values of GRADIENT_PARAMS, total(x, tol_ratio=None): the periodic
+    total friction [J] of the engine with x set, its tangent pass at tol_ratio)."""
     values = {p: je.get_param(engine, p) for p in GRADIENT_PARAMS}
 
-    def total(x, **more):
-        return je.simulate(je.with_params(engine, **x), **options, **more).losses["total"]
+    def total(x, tol_ratio=None):
+        run = periodic_run(tangent_pass, tol_ratio)
+        return je.simulate(je.with_params(engine, **x), run=run, **options).losses["total"]
 
     return values, total
 
 
-def gradient(engine, options: dict, warm_solve_s: float) -> dict:
-    values, total = _periodic_total(engine, options)
+def gradient(engine, options: dict, tangent_pass: str, warm_solve_s: float) -> dict:
+    values, total = _periodic_total(engine, options, tangent_pass)
     grad = jax.grad(total)
     _, first = _timed(grad, values)
     g, warm = _timed(grad, values)
@@ -115,13 +132,16 @@ def gradient(engine, options: dict, warm_solve_s: float) -> dict:
     }
 
 
-def gradient_by_ratio(engine, options: dict, ratios: list[float], rounds: int = 2) -> dict:
+def gradient_by_ratio(
+    engine, options: dict, tangent_pass: str, ratios: list[float], rounds: int = 2
+) -> dict:
     """The periodic gradient with the tangent pass at each of `ratios` times the tolerance,
     in this process: each compiled once, then `rounds` rounds of warm calls, the ratios
     and a warm periodic solve alternating within a round (best of the rounds)."""
-    values, total = _periodic_total(engine, options)
-    grads = {r: jax.jit(jax.grad(functools.partial(total, tangent_tol_ratio=r))) for r in ratios}
-    solve = jax.jit(lambda: je.simulate(engine, **options).losses["total"])
+    values, total = _periodic_total(engine, options, tangent_pass)
+    grads = {r: jax.jit(jax.grad(functools.partial(total, tol_ratio=r))) for r in ratios}
+    run = periodic_run(tangent_pass)
+    solve = jax.jit(lambda: je.simulate(engine, run=run, **options).losses["total"])
     _timed(solve)
     out = {
         r: {"first_call_s": round(_timed(g, values)[1], 1), "warm_s": []} for r, g in grads.items()
@@ -149,18 +169,17 @@ def run(
     with_gradient=False,
     crank_modes: int | None = None,
     solver: str = "rodas4",
-    tangent_pass: str | None = None,
+    tangent_pass: str = "sensitivity",
     tangent_tol_ratio: list[float] | None = None,
 ) -> dict:
     engine = engine_for(model, crank_modes)
-    options = dict(MODELS[model], rtol=rtol, atol=rtol, solver=solver, throw=False)
-    options["tangent_pass"] = tangent_pass
+    options = options_for(model, rtol, solver)
     t0 = time.perf_counter()
-    first = je.simulate(engine, cycles=1, **options)
+    first = je.simulate(engine, run=je.Transient(cycles=1), **options)
     jax.block_until_ready(first.losses)
     first_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    result = je.simulate(engine, cycles=cycles, **options)
+    result = je.simulate(engine, run=je.Transient(cycles=cycles), **options)
     jax.block_until_ready(result.losses)
     per_cycle = (time.perf_counter() - t0) / cycles
     row = {
@@ -176,13 +195,14 @@ def run(
         "rejected_steps_last_cycle": int(result.stats["rejected_steps"]),
         "ok": bool(result.ok),
         "losses_J": {k: round(float(v), 4) for k, v in result.losses.items()},
+        "energy_J": {k: round(float(v), 4) for k, v in result.energy.items()},
     }
     if with_periodic or with_gradient:
-        row.update(periodic(engine, options))
+        row.update(periodic(engine, options, tangent_pass))
     if with_gradient and tangent_tol_ratio:
-        row.update(gradient_by_ratio(engine, options, tangent_tol_ratio))
+        row.update(gradient_by_ratio(engine, options, tangent_pass, tangent_tol_ratio))
     elif with_gradient:
-        row.update(gradient(engine, options, row["periodic_warm_s"]))
+        row.update(gradient(engine, options, tangent_pass, row["periodic_warm_s"]))
     return row
 
 
@@ -194,9 +214,7 @@ def main() -> None:
     parser.add_argument("--periodic", action="store_true", help="also time the periodic orbit")
     parser.add_argument("--gradient", action="store_true", help="also time jax.grad of it")
     parser.add_argument("--solver", choices=SOLVERS, default="rodas4")
-    parser.add_argument(
-        "--tangent-pass", choices=TANGENT_PASSES, default=None, help="default: the solver's"
-    )
+    parser.add_argument("--tangent-pass", choices=TANGENT_PASSES, default="sensitivity")
     parser.add_argument(
         "--tangent-tol-ratio",
         type=float,

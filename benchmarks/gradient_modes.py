@@ -14,7 +14,7 @@ parameters of `scipy_baseline.GRADIENT_PARAMS`:
 - forward sensitivities, `sensitivity.solve_with_sensitivities` (14 directions, their
   error controlled as in the periodic gradient's pass, `periodic.TANGENT_WEIGHT`);
 - the discrete adjoint, `jax.grad` through `adjoint.solve_with_adjoint` (what
-  `je.simulate(adjoint="discrete")` runs), beside its own forward solve.
+  `je.simulate(adjoint=je.DiscreteAdjoint())` runs), beside its own forward solve.
 
 Each is timed on its first call (compile + run) and as the fastest of three more, beside
 the forward cycle; the JSON (--json) records the gradients and their largest relative
@@ -64,7 +64,8 @@ def _cycle_args(engine, x):
 
 
 def friction(engine, x, y0, rtol, adjoint):
-    """(total friction, steps) of one cycle from y0 by ROS34PW2 (`simulate.integrate_cycle`)."""
+    """(total friction, steps) of one cycle from y0 by ROS34PW2
+    (`numerics.cycle.integrate_cycle`)."""
     eng, model, layout, _ = _cycle_args(engine, x)
     numerics = S.Numerics(rtol=rtol, atol=rtol, max_steps=MAX_STEPS, solver="ros34pw2")
     sol = S.integrate_cycle(eng, model, layout, numerics, y0, save_grid=False, adjoint=adjoint)
@@ -73,7 +74,8 @@ def friction(engine, x, y0, rtol, adjoint):
 
 
 def adjoint_friction(engine, x, y0, rtol):
-    """(total friction, steps) of one cycle from y0 by `simulate.integrate_cycle_by_adjoint`."""
+    """(total friction, steps) of one cycle from y0 by
+    `numerics.cycle.integrate_cycle_by_adjoint`."""
     eng, model, layout, _ = _cycle_args(engine, x)
     numerics = S.Numerics(rtol=rtol, atol=rtol, max_steps=MAX_STEPS, solver="ros34pw2")
     _, y1, accepted, rejected, _ = S.integrate_cycle_by_adjoint(

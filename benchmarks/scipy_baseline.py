@@ -9,13 +9,13 @@ All solvers integrate the same cycle of the default E6 engine (`je.presets.ricar
 coupled model: secondary and journal motion, conjunctions; dynamometer drive) from a
 common start state: the state after one transient cycle from rest (jaxengine at its
 default rtol = atol = 1e-7), with time and energy accumulators reset, i.e. the start of
-the kept cycle of `je.simulate(engine, cycles=2)`. Compared are
+the kept cycle of `je.simulate(engine, run=je.Transient(cycles=2))`. Compared are
 
-* jaxengine's own solvers (`simulate.integrate_cycle` with the PID controller): its
+* jaxengine's own solvers (`numerics.cycle.integrate_cycle` with the PID controller): its
   default Rodas4 (Rosenbrock, `jaxengine/numerics/solvers/rosenbrock.py`) and diffrax's Kvaerno5 + Newton, at
   rtol = atol in a ladder, and
 * `scipy.integrate.solve_ivp` with Radau, BDF and LSODA on the same vector field
-  (`simulate.vector_field`, jit-compiled with its arguments closed over, called with
+  (`numerics.cycle.vector_field`, jit-compiled with its arguments closed over, called with
   NumPy arrays) and its jit-compiled forward-mode Jacobian passed as `jac=`, at
   rtol = atol (on the scaled state) in a ladder.
 
@@ -78,7 +78,7 @@ NOT_FRICTION = ("gas", "load", "film_normal")
 ACCURACY = 1e-3  # relative error on the total friction that counts as "equal accuracy"
 START_RTOL = 1e-7  # the transient cycle that makes the common start state
 LADDER_MAX_STEPS = 20_000  # jaxengine's default (simulate's max_steps)
-GRADIENT_CHECKPOINTS = 4096  # reverse mode's stored states (simulate.reverse_adjoint)
+GRADIENT_CHECKPOINTS = 4096  # reverse mode's stored states (numerics.cycle.reverse_adjoint)
 REFERENCE_MAX_STEPS = 200_000
 FD_RELATIVE_STEP = 1e-2
 FD_ZERO_STEP = 10e-6  # m, for a parameter at zero (the crank offset)
@@ -112,8 +112,8 @@ def _integrate(
 ):
     """Final state, accepted and rejected steps and result code of jaxengine's solve.
 
-    solver: a name of `simulate.SOLVERS`, for ros34pw2 optionally with ":N", its
-    jacobian_age. span None and no controller: `simulate.integrate_cycle` (the whole
+    solver: a name of `numerics.cycle.SOLVERS`, for ros34pw2 optionally with ":N", its
+    jacobian_age. span None and no controller: `numerics.cycle.integrate_cycle` (the whole
     cycle). Otherwise the same solver and controller (copied from integrate_cycle) over the
     first `span` radians (None: the whole cycle), with `controller` (PIDController keyword
     arguments, e.g. pcoeff, icoeff, factormax) overriding integrate_cycle's coefficients."""

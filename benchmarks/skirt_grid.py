@@ -5,11 +5,11 @@ Not a timed test: run it by hand,
     .venv/bin/python benchmarks/skirt_grid.py
 
 1. The two-sided skirt law alone at the states of a coupled E6 cycle (`je.simulate(engine,
-   cycles=2)`: piston speed, lateral position and tilt from its channels, their rates by
-   central differences in crank angle), for each segment count against the Richardson
-   limit 2 f(8192) - f(4096) (the law converges to first order): the largest error of the
-   friction and of the lateral force over the cycle relative to their peaks, and the
-   relative error of the cycle's friction power.
+   run=je.Transient(cycles=2))`: piston speed, lateral position and tilt from its channels,
+   their rates by central differences in crank angle), for each segment count against the
+   Richardson limit 2 f(8192) - f(4096) (the law converges to first order): the largest
+   error of the friction and of the lateral force over the cycle relative to their peaks,
+   and the relative error of the cycle's friction power.
 2. The whole coupled cycle from `scipy_baseline.py`'s start state (Rodas4 at rtol 1e-8)
    with the vector field's grid set to each count: the total friction loss.
 
@@ -37,7 +37,7 @@ CYCLE_RTOL = 1e-8
 
 def cycle_states(engine) -> dict:
     """Skirt-law inputs at the 720 grid points of the kept cycle of a 2-cycle transient."""
-    ch = je.simulate(engine, cycles=2).channels
+    ch = je.simulate(engine, run=je.Transient(cycles=2)).channels
     speed = float(engine.operating.speed)
     x, t = np.asarray(ch["piston_lateral"]), np.asarray(ch["piston_tilt"])
     d_angle = 4.0 * np.pi / x.size

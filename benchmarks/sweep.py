@@ -23,8 +23,9 @@ The designs are a Latin hypercube (seed 0) around the E6 preset in crank offset
 (+-3 mm), skirt and bearing clearance (x0.8-1.25) and ring tension (x0.8-1.25); the
 first N of the same 256 designs make the size-N sweep. One design is `je.simulate` of the
 coupled model (default numerics) returning the total friction loss, `ok` and its steps:
-by default one cycle from rest (`cycles=1`), with --periodic the periodic steady state;
-rigid bodies unless --elastic names the elastic crank, rod or both (the preset's).
+by default one cycle from rest (`je.Transient(cycles=1)`), with --periodic the periodic
+steady state; rigid bodies unless --elastic names the elastic crank, rod or both (the
+preset's).
 
 The loop is one jitted single-design function called design by design (compiled once,
 on the first design, which is not timed); its time for N designs is the time of the
@@ -78,12 +79,13 @@ def designs(engine: je.Engine, n: int, seed: int = 0) -> np.ndarray:
 
 def single(engine: je.Engine, periodic: bool, **options):
     """x (NAMES, SI) -> (total friction [J], ok, solver steps of the kept cycle: accepted
-    + rejected) of one simulation (`options`: more of `je.simulate`'s keywords)."""
-    options = options if periodic else {"cycles": 1, **options}
+    + rejected) of one simulation (`options`: more of `je.simulate`'s options, e.g.
+    solver=je.Rodas4(max_steps=...)); one cycle from rest unless `periodic`."""
+    run_option = je.Periodic() if periodic else je.Transient(cycles=1)
 
     def run(x):
         design = je.with_params(engine, **dict(zip(NAMES, x, strict=True)))
-        result = je.simulate(design, throw=False, **options)
+        result = je.simulate(design, run=run_option, throw=False, **options)
         steps = result.stats["accepted_steps"] + result.stats["rejected_steps"]
         return result.losses["total"], result.ok, steps
 

@@ -49,7 +49,7 @@ def worker(processes: int, rank: int, port: int, n: int, chunk: int, out: str) -
 
     engine = je.presets.ricardo_e6()
     xs = designs(engine, n)
-    options = {"cycles": 1}
+    options = {"run": je.Transient(cycles=1)}
     t0 = time.perf_counter()
     sweep(engine, list(NAMES), xs[: chunk * processes], options=options, chunk=chunk)
     first = time.perf_counter() - t0

@@ -117,7 +117,7 @@ def main() -> None:
     options = parser.parse_args()
     engine = e6_preset(options.elastic)
     xs = jnp.asarray(designs(engine, max(options.batch, 1)))
-    run = single(engine, periodic=False, max_steps=options.max_steps)
+    run = single(engine, periodic=False, solver=je.Rodas4(max_steps=options.max_steps))
     program = jax.jit(jax.vmap(run)) if options.batch else jax.jit(run)
     x = xs if options.batch else xs[0]
     jax.block_until_ready(program(x))  # compile

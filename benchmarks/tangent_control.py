@@ -15,9 +15,10 @@ clearance, ring tension at rtol 1e-6): the periodic solve and `jax.grad` of its 
 friction, each timed on the first call and warm (fastest of two).
 
 `--weight` sets `periodic.TANGENT_WEIGHT` (0: the step control on the state alone, the
-tangents' error not controlled), `--ratio` the pass's tolerance over the primal one
-(`periodic.TANGENT_TOL_RATIO`), `--tangent-pass` the pass; they are module constants read
-while tracing, set here before anything is compiled. docs/performance.md, "Error control
+tangents' error not controlled), a module constant read while tracing, set here before
+anything is compiled; `--tangent-pass` picks the pass (`je.SensitivityTangents` or
+`je.ForwardModeTangents`) and `--ratio` its tolerance over the primal one (their
+`tol_ratio`; default `periodic.TANGENT_TOL_RATIO`). docs/performance.md, "Error control
 on the tangents", has the tables this prints.
 """
 
@@ -33,12 +34,19 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from cycle import GRADIENT_PARAMS, MODELS, _timed, engine_for
+from cycle import (
+    GRADIENT_PARAMS,
+    SOLVERS,
+    TANGENT_PASSES,
+    _timed,
+    engine_for,
+    options_for,
+    periodic_run,
+)
 from scipy_baseline import machine
 
 import jaxengine as je
 from jaxengine.numerics import periodic
-from jaxengine.numerics.cycle import SOLVERS, TANGENT_PASSES
 
 SCAN_POINTS = (
     "1200/40,1200/40.0001,1200/40.001,1200/40.01,1200/39.999,"
@@ -54,14 +62,18 @@ def _slope_program(options: dict):
     return module.slope_program(options)
 
 
-def scan(solver: str, tangent_pass: str, points: str) -> dict:
+def scan(solver: str, tangent_pass: str, ratio: float | None, points: str) -> dict:
     """Slopes [J/m] at crank offset 0 over `points` ("rpm/N m,..."), one vmapped call."""
     from optim.problem import MODELS as OPTIM_MODELS
 
     pairs = [tuple(float(v) for v in p.split("/")) for p in points.split(",")]
     rpm = 2 * math.pi / 60
     program = _slope_program(
-        {**OPTIM_MODELS["coupled"], "solver": solver, "tangent_pass": tangent_pass}
+        {
+            **OPTIM_MODELS["coupled"],
+            "run": periodic_run(tangent_pass, ratio),
+            "solver": SOLVERS[solver](),
+        }
     )
     t0 = time.perf_counter()
     value, slope, ok = (
@@ -82,17 +94,10 @@ def scan(solver: str, tangent_pass: str, points: str) -> dict:
     }
 
 
-def gradient(solver: str, tangent_pass: str) -> dict:
+def gradient(solver: str, tangent_pass: str, ratio: float | None) -> dict:
     """cycle.py's periodic solve and gradient, first call and warm."""
     engine = engine_for("coupled")
-    options = dict(
-        MODELS["coupled"],
-        rtol=1e-6,
-        atol=1e-6,
-        solver=solver,
-        throw=False,
-        tangent_pass=tangent_pass,
-    )
+    options = dict(options_for("coupled", 1e-6, solver), run=periodic_run(tangent_pass, ratio))
     _, solve_first = _timed(lambda: je.simulate(engine, **options).losses)
     _, solve_warm = _timed(lambda: je.simulate(engine, **options).losses)
     values = {p: je.get_param(engine, p) for p in GRADIENT_PARAMS}
@@ -124,18 +129,19 @@ def main() -> None:
     )
     options = parser.parse_args()
     periodic.TANGENT_WEIGHT = options.weight
-    if options.ratio is not None:
-        periodic.TANGENT_TOL_RATIO[options.tangent_pass] = options.ratio
+    ratio = options.ratio
     settings = {
         "solver": options.solver,
         "tangent_pass": options.tangent_pass,
         "tangent_weight": periodic.TANGENT_WEIGHT,
-        "tangent_tol_ratio": periodic.TANGENT_TOL_RATIO[options.tangent_pass],
+        "tangent_tol_ratio": periodic.TANGENT_TOL_RATIO[options.tangent_pass]
+        if ratio is None
+        else ratio,
     }
     if options.what == "scan":
-        out = scan(options.solver, options.tangent_pass, options.points)
+        out = scan(options.solver, options.tangent_pass, ratio, options.points)
     else:
-        out = gradient(options.solver, options.tangent_pass)
+        out = gradient(options.solver, options.tangent_pass, ratio)
     row = {"machine": machine(), **settings, **out}
     print(json.dumps(row), flush=True)
     if options.json:
