@@ -10,6 +10,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from . import tribology
 from .cache import enable_compilation_cache
 from .design import presets
 from .design.params import (
@@ -43,7 +44,6 @@ from .options import (
     SensitivityTangents,
     Transient,
 )
-from .physics import tribology
 from .physics.kinematics import displacement_volume
 from .result import Result, SimulationError, engine_order_spectrum
 from .simulate import orbit_start_size, simulate
