@@ -40,9 +40,10 @@ def _write(path, results):
 def tolerance_ladder(engine, results, path, tolerances):
     for rtol in tolerances:
         t0 = time.perf_counter()
-        r = je.simulate(engine, rtol=rtol, atol=rtol)
+        r = je.simulate(engine, solver=je.Rodas4(rtol=rtol, atol=rtol))
         results[f"periodic_rtol_{rtol:g}"] = {
             "losses_J": {k: float(v) for k, v in r.losses.items()},
+            "energy_J": {k: float(v) for k, v in r.energy.items()},
             "stats": {k: float(v) for k, v in r.stats.items()},
             "wall_s": round(time.perf_counter() - t0, 1),
         }
@@ -56,9 +57,10 @@ def brute_force(engine, results, path, rtol, cycles=(10, 14)):
     multiplier, the governed crank speed), so 10 and 14 cycles bracket convergence."""
     for n in cycles:
         t0 = time.perf_counter()
-        r = je.simulate(engine, cycles=n, rtol=rtol, atol=rtol)
+        r = je.simulate(engine, run=je.Transient(cycles=n), solver=je.Rodas4(rtol=rtol, atol=rtol))
         results[f"transient_{n}_cycles_rtol_{rtol:g}"] = {
             "losses_J": {k: float(v) for k, v in r.losses.items()},
+            "energy_J": {k: float(v) for k, v in r.energy.items()},
             "wall_s": round(time.perf_counter() - t0, 1),
         }
         _write(path, results)
@@ -70,7 +72,7 @@ def gradient_check(engine, results, path, rtol, rel_step):
 
     def total(x):
         e = je.with_params(engine, **x)
-        return je.simulate(e, rtol=rtol, atol=rtol).losses["total"]
+        return je.simulate(e, solver=je.Rodas4(rtol=rtol, atol=rtol)).losses["total"]
 
     t0 = time.perf_counter()
     grad = jax.grad(total)(values)
@@ -105,7 +107,7 @@ def finite_differences(engine, path, rtol, rel_step, names):
 
     def total(x):
         e = je.with_params(engine, **x)
-        return float(je.simulate(e, rtol=rtol, atol=rtol).losses["total"])
+        return float(je.simulate(e, solver=je.Rodas4(rtol=rtol, atol=rtol)).losses["total"])
 
     for p in names:
         h = rel_step * (abs(float(values[p])) if float(values[p]) != 0 else _OFFSET_SCALE)

@@ -18,16 +18,18 @@ import numpy as np
 import jaxengine as je
 from jaxengine.result import energy_balance_residual
 
-COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
+COUPLED = je.Model(secondary_motion=True, journal_motion=True, conjunctions=True)
 
 
 def report(engine, result) -> None:
     c = {k: np.asarray(v) for k, v in result.channels.items()}
     theta = c["crank_angle"]
     L = {k: float(v) for k, v in result.losses.items()}
-    balance = float(energy_balance_residual(result.losses))
-    print(f"energy balance residual {balance:.2e} J of gas work {L['gas_work']:.4f} J")
+    E = {k: float(v) for k, v in result.energy.items()}
+    balance = float(energy_balance_residual(result))
+    print(f"energy balance residual {balance:.2e} J of gas work {E['gas_work']:.4f} J")
     print("losses [J/cycle]:", {k: round(v, 4) for k, v in L.items()})
+    print("energy terms [J/cycle]:", {k: round(v, 4) for k, v in E.items()})
     i = np.argmin(c["ring_film"])
     j = np.argmax(np.abs(c["ring_friction"]))
     print(
@@ -97,10 +99,9 @@ def main() -> None:
     engine = je.presets.ricardo_e6()
     result = je.simulate(
         engine,
-        cycles=2 if args.quick else None,
-        rtol=args.rtol,
-        atol=args.rtol,
-        **COUPLED,
+        run=je.Transient(cycles=2) if args.quick else je.Periodic(),
+        model=COUPLED,
+        solver=je.Rodas4(rtol=args.rtol, atol=args.rtol),
     )
     report(engine, result)
 

@@ -78,7 +78,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    options = dict(cycles=2) if args.quick else {}
+    options = dict(run=je.Transient(cycles=2)) if args.quick else {}
     both_engine = je.presets.ricardo_e6(elastic_crank=True, elastic_rod=True)
     engines = {
         "rigid": je.presets.ricardo_e6(),

@@ -84,9 +84,15 @@ def run(kind: str = "axes", cycles: int = 2, rtol: float = 1e-6, rows=None) -> d
         x = x[np.asarray(rows)]
 
     def one(row):
-        r = je.simulate(engine_at(base, row), cycles=cycles, rtol=rtol, atol=rtol, throw=False)
+        r = je.simulate(
+            engine_at(base, row),
+            run=je.Transient(cycles=cycles),
+            solver=je.Rodas4(rtol=rtol, atol=rtol),
+            throw=False,
+        )
         finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in r.channels.values()]))
-        finite &= jnp.all(jnp.stack([jnp.isfinite(v) for v in r.losses.values()]))
+        terms = [*r.losses.values(), *r.energy.values()]  # friction and the balance terms
+        finite &= jnp.all(jnp.stack([jnp.isfinite(v) for v in terms]))
         films = {
             k: jnp.min(r.channels[k])
             for k in ("ring_film", "skirt_thrust_film", "skirt_antithrust_film")

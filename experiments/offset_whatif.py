@@ -21,14 +21,17 @@ import time
 
 import jaxengine as je
 
-COUPLED = dict(secondary_motion=True, journal_motion=True, conjunctions=True)
+COUPLED = je.Model(secondary_motion=True, journal_motion=True, conjunctions=True)
 KEYS = ("skirt_thrust", "skirt_antithrust", "ring", "bearing1", "bearing2", "bearing3", "total")
 
 
 def losses_at(engine, offset_m: float, cycles: int, periodic: bool, rtol: float) -> dict:
     design = je.with_params(engine, crank_offset=offset_m)
     result = je.simulate(
-        design, cycles=None if periodic else cycles, rtol=rtol, atol=rtol, **COUPLED
+        design,
+        run=je.Periodic() if periodic else je.Transient(cycles=cycles),
+        model=COUPLED,
+        solver=je.Rodas4(rtol=rtol, atol=rtol),
     )
     out = {k: float(result.losses[k]) for k in KEYS}
     out["skirt_total"] = out["skirt_thrust"] + out["skirt_antithrust"]

@@ -918,10 +918,11 @@ def main(argv=None) -> None:
     commit = _git_commit()  # before this run rewrites the committed figures
     out = Path(args.out or ("out/reproduce_quick" if args.quick else "experiments/results"))
     settings = (
-        dict(cycles=2, rtol=1e-6, atol=1e-6, n_save=360)
+        dict(run=je.Transient(cycles=2), solver=je.Rodas4(rtol=1e-6, atol=1e-6))
         if args.quick
-        else dict(cycles=None, rtol=1e-7, atol=1e-7, n_save=720)
+        else dict(run=je.Periodic(), solver=je.Rodas4(rtol=1e-7, atol=1e-7))
     )
+    settings["output"] = je.Output(n_save=360 if args.quick else 720)
     engine = je.presets.ricardo_e6()
     design = je.with_params(engine, crank_offset=args.offset_mm * 1e-3)
 
@@ -948,8 +949,8 @@ def main(argv=None) -> None:
         command=shlex.join(
             ["python", "experiments/reproduce_paper.py", *(sys.argv[1:] if argv is None else argv)]
         ),
-        rtol=settings["rtol"],
-        n_save=settings["n_save"],
+        rtol=settings["solver"].rtol,
+        n_save=settings["output"].n_save,
         t_base=t_base,
         t_offset=t_offset,
         t_elastic=t_elastic,

@@ -49,7 +49,7 @@ def _settings(quick: bool) -> dict:
     if quick:
         # at CHECK_RTOL, not RING_ONLY's 1e-6: there the weak offsets' gradients are noise at
         # 1e-3..1e-2 (a rounding-level change of the ring law moved the crank offset's 0.6 %)
-        quick_options = dict(RING_ONLY, rtol=CHECK_RTOL, atol=CHECK_RTOL)
+        quick_options = dict(RING_ONLY, solver=je.Rodas4(rtol=CHECK_RTOL, atol=CHECK_RTOL))
         return dict(options=quick_options, speeds_rpm=(1200.0, 2400.0), loads_nm=(20.0, 40.0))
     return dict(
         options=dict(MODELS["coupled"]),
@@ -202,7 +202,7 @@ def fd_check(engine, options, speeds, loads, out: Path, resume: bool = False) ->
             done.get(key) == report[key] for key in ("rtol", "relative_step", "absolute_steps_m")
         )
         report["rows"] = done["rows"] if same else []
-    tight = dict(options, rtol=CHECK_RTOL, atol=CHECK_RTOL)
+    tight = dict(options, solver=je.Rodas4(rtol=CHECK_RTOL, atol=CHECK_RTOL))
     pipe = Pipeline(engine, tight, points=np.array([[speeds[i], loads[k]]]))
     steps = [
         FD_STEP_SI.get(je.DESIGN_PARAMS[j], FD_STEP * p)

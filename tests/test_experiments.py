@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import jaxengine as je
 from optim.objectives import CONJUNCTIONS
 
 _EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
@@ -157,7 +158,7 @@ def test_reproduce_paper_quick_covers_every_figure_with_a_verdict(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("solver", ["rodas4", "ros34pw2"])
+@pytest.mark.parametrize("solver", [je.Rodas4(), je.Ros34PW2()], ids=["rodas4", "ros34pw2"])
 def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep(solver):
     """jax.grad of the coupled model's periodic total friction w.r.t. crank offset at 0 mm,
     vmapped over (1200 rpm, 20 N m), (1200, 40), (2400, 20) (the offset study's slope
@@ -169,7 +170,6 @@ def test_coupled_periodic_slopes_at_1200_rpm_match_the_committed_sweep(solver):
     member came out -20.53 (the 40.001 N m neighbour -3316, docs/performance.md)."""
     import jax.numpy as jnp
 
-    import jaxengine as je
     from optim.problem import MODELS
 
     sweep = np.load(_EXPERIMENTS / "results" / "offset_study" / "crank_sweep" / "sweep.npz")
