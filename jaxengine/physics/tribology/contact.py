@@ -11,6 +11,7 @@ evaluated exactly here, not by the usual power-law fits.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -26,11 +27,23 @@ _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 # rule converges geometrically; 331 nodes (step 0.05) reach ~1e-12 relative for n >= 1
 # and lam in [-15, 40] (checked against scipy.integrate.quad in tests/test_contact.py). Below
 # lam ~ -20 the peak gets narrower than the step in v; such films are not physical.
-# NumPy constants (jnp ones would start JAX's backend at import, fixing its device count
-# before `jaxengine.configure_cpu` could choose it).
-_V = np.linspace(-12.0, 4.5, 331)
-_W = np.full(_V.shape, _V[1] - _V[0])
-_W[[0, -1]] *= 0.5
+
+
+@functools.cache
+def _nodes() -> tuple[np.ndarray, np.ndarray]:
+    """(v, w): the rule's nodes and weights, as NumPy constants built on first use.
+
+    The nodes are those of a compiled `jnp.linspace`, the rounding every reference result
+    of the model was computed with (np.linspace and an eager jnp.linspace round up to 212
+    of the 331 differently, by up to 2.7e-15, which moves adaptive step sequences and so
+    results at the solver's tolerance). A compiled program runs even while a caller is
+    being traced; built here rather than at import, so that importing the package starts
+    no JAX backend (`jaxengine.configure_cpu` must be able to come first)."""
+    linspace = jax.jit(lambda a, b: jnp.linspace(a, b, 331)).lower(-12.0, 4.5).compile()
+    v = np.asarray(linspace(-12.0, 4.5))
+    w = np.full(v.shape, v[1] - v[0])
+    w[[0, -1]] *= 0.5
+    return v, w
 
 
 def _gaussian_tail(lam):
@@ -47,21 +60,23 @@ def _f_quadrature(n, lam):
     # one fixed grid fit every lam. The peak only places nodes, so no gradient flows through it.
     m = jnp.maximum(n, 0.5)
     t_peak = jax.lax.stop_gradient(2.0 * m / (lam + jnp.sqrt(lam**2 + 4.0 * m)))
-    log_t = jnp.log(t_peak)[..., None] + _V
+    v, w = _nodes()
+    log_t = jnp.log(t_peak)[..., None] + v
     t = jnp.exp(log_t)
     # One exponent for t^(n+1) exp(-(t + lam)^2 / 2): no overflow for very negative lam.
     expo = (n[..., None] + 1.0) * log_t - 0.5 * (t + lam[..., None]) ** 2
-    return _INV_SQRT_2PI * jnp.sum(_W * jnp.exp(expo), axis=-1)
+    return _INV_SQRT_2PI * jnp.sum(w * jnp.exp(expo), axis=-1)
 
 
 def _log_f_quadrature_numpy(n: float, lam: np.ndarray) -> np.ndarray:
     """log F_n by the same trapezoid rule as `_f_quadrature`, in NumPy and in log space
-    (no underflow at large lam); builds the tables at import."""
+    (no underflow at large lam); builds the tables."""
     m = max(n, 0.5)
     t_peak = 2.0 * m / (lam + np.sqrt(lam**2 + 4.0 * m))
-    log_t = np.log(t_peak)[:, None] + _V[None, :]
+    v, w = _nodes()
+    log_t = np.log(t_peak)[:, None] + v[None, :]
     expo = (n + 1.0) * log_t - 0.5 * (np.exp(log_t) + lam[:, None]) ** 2
-    expo = expo + np.log(_W)[None, :]
+    expo = expo + np.log(w)[None, :]
     top = expo.max(axis=-1)
     return np.log(_INV_SQRT_2PI) + top + np.log(np.sum(np.exp(expo - top[:, None]), axis=-1))
 
@@ -94,7 +109,14 @@ def hermite_coefficients(values, slopes, step: float) -> np.ndarray:
     return np.stack([v0, s0, 3 * (v1 - v0) - 2 * s0 - s1, 2 * (v0 - v1) + s0 + s1], axis=1)
 
 
-_TABLES = {2.0: _build_table(2.0), 2.5: _build_table(2.5)}
+_TABULATED = (2.0, 2.5)
+"""The orders n whose F_n comes from a Hermite table (`_table`)."""
+
+
+@functools.cache
+def _table(n: float):
+    """`_build_table(n)`, built on first use (it needs `_nodes`)."""
+    return _build_table(n)
 
 
 def uniform_hermite(x, lo, step, coefficients):
@@ -112,7 +134,7 @@ def uniform_hermite(x, lo, step, coefficients):
 def _f_table(n: float, lam):
     """F_n(lam) from the Hermite table of g_n (lam beyond the table: g_n extrapolated
     linearly below, F underflows to 0 above)."""
-    coefficients, first_slope = _TABLES[n]
+    coefficients, first_slope = _table(n)
     g = uniform_hermite(jnp.clip(lam, _TABLE_LO, _TABLE_HI), _TABLE_LO, _TABLE_STEP, coefficients)
     below = jnp.minimum(lam - _TABLE_LO, 0.0)  # linear extrapolation of g below the table
     g = g + below * first_slope
@@ -153,7 +175,7 @@ def greenwood_tripp_F(n, lam):
         return jnp.where(
             far, _f_table(2.0, jnp.where(far, lam, 7.0)), (1.0 + lam**2) * q - lam * phi
         )
-    if isinstance(n, int | float) and float(n) in _TABLES:
+    if isinstance(n, int | float) and float(n) in _TABULATED:
         return _f_table(float(n), lam)
     return _f_quadrature(n, lam)
 
