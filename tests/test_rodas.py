@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from jaxengine.numerics.solvers import rosenbrock as rodas
-from jaxengine.numerics.solvers.ros34pw2 import Ros34PW2
 from jaxengine.numerics.solvers.rodas4 import Rodas4
+from jaxengine.numerics.solvers.ros34pw2 import Ros34PW2
 
 jax.config.update("jax_enable_x64", True)
 
