@@ -13,6 +13,10 @@ import pytest
 import jaxengine as je
 
 jax.config.update("jax_enable_x64", True)
+# The test runner owns its processes, as the CLI does: XLA's classic CPU emitters (they
+# compile the model's programs ~1.6x faster) and one CPU device per core, set before the
+# first JAX computation of each worker.
+je.configure_cpu()
 
 # The foundation model (rigid crank train, no tribological coupling), named explicitly so
 # the tests keep meaning the same thing when the defaults change. rtol = atol = 1e-10 on
