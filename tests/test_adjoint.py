@@ -106,9 +106,9 @@ def test_two_transient_cycles_by_discrete_adjoint(engine, foundation):
     """jax.grad of the mean speed of the second transient cycle of the foundation model:
     the adjoint runs back through both cycles (their link is `reset_energies`). Against
     the checkpointed reverse pass at rtol 1e-8 (their steps differ: the discrete
-    adjoint's solve counts the crank angle from the cycle's start). Slow: ~56 s on two
-    cores, the longest of README's test command before; one cycle's adjoint against
-    reverse mode and central differences stays in it (above)."""
+    adjoint's solve counts the crank angle from the cycle's start). Slow (~56 s on two
+    cores); one cycle's adjoint against reverse mode and central differences is in the
+    default run (above)."""
     settings = {**foundation, "cycles": 2, "solver": je.Ros34PW2(rtol=1e-8, atol=1e-8)}
 
     def mean_speed(x, how):
