@@ -36,6 +36,7 @@ import equinox as eqx
 import jax
 
 import jaxengine as je
+from jaxengine import options
 from jaxengine.cache import enable_compilation_cache
 
 _COUPLED = je.Model(secondary_motion=True, journal_motion=True, conjunctions=True)
@@ -48,8 +49,7 @@ MODELS = {
 }
 """Model name -> `je.Model`; the elastic ones differ in the engine (`ELASTIC`)."""
 
-SOLVERS = {"rodas4": je.Rodas4, "ros34pw2": je.Ros34PW2, "kvaerno5": je.Kvaerno5}
-TANGENT_PASSES = {"sensitivity": je.SensitivityTangents, "forward_mode": je.ForwardModeTangents}
+SOLVERS, TANGENT_PASSES = options.SOLVERS, options.TANGENTS
 """`--solver` and `--tangent-pass` names -> their option classes."""
 
 ELASTIC = {

@@ -112,7 +112,7 @@ def _integrate(
 ):
     """Final state, accepted and rejected steps and result code of jaxengine's solve.
 
-    solver: a name of `numerics.cycle.SOLVERS`, for ros34pw2 optionally with ":N", its
+    solver: a name of `jaxengine.options.SOLVERS`, for ros34pw2 optionally with ":N", its
     jacobian_age. span None and no controller: `numerics.cycle.integrate_cycle` (the whole
     cycle). Otherwise the same solver and controller (copied from integrate_cycle) over the
     first `span` radians (None: the whole cycle), with `controller` (PIDController keyword

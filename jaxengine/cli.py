@@ -108,7 +108,7 @@ def _add_simulate(sub) -> None:
     )
     p.add_argument(
         "--solver",
-        choices=SOLVERS,
+        choices=("rodas4", "ros34pw2", "kvaerno5"),  # the keys of `options.SOLVERS`
         default="rodas4",
         help="ODE solver: rodas4 (default, Rosenbrock), ros34pw2 (Rosenbrock-W: cheaper "
         "gradients) or kvaerno5 (ESDIRK + Newton)",
@@ -121,10 +121,6 @@ MODELS = {
     "coupled": dict(secondary_motion=True, journal_motion=True, conjunctions=True),
 }
 """The `jaxengine.Model` fields that --model selects (the others at their defaults)."""
-
-SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
-"""--solver's choices: `jaxengine.Rodas4`, `Ros34PW2`, `Kvaerno5` at their defaults."""
-
 
 # ---------------------------------------------------------------- simulate: engine
 
@@ -192,11 +188,10 @@ def simulate_options_of(args) -> dict:
     (`Periodic()`, or `Transient(cycles=N)` for --cycles N), model and solver."""
     from . import options
 
-    solver = {"rodas4": options.Rodas4, "ros34pw2": options.Ros34PW2, "kvaerno5": options.Kvaerno5}
     return {
         "run": options.Periodic() if args.cycles is None else options.Transient(cycles=args.cycles),
         "model": options.Model(**MODELS[args.model]),
-        "solver": solver[args.solver](),
+        "solver": options.SOLVERS[args.solver](),
     }
 
 

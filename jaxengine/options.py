@@ -295,9 +295,12 @@ class Output(eqx.Module, strict=True):
 
 # ---------------------------------------------------------------- the keyword form
 
-_SOLVERS = {"rodas4": Rodas4, "ros34pw2": Ros34PW2, "kvaerno5": Kvaerno5}
-_ADJOINTS = {"checkpoint": CheckpointAdjoint, "discrete": DiscreteAdjoint}
-_TANGENTS = {"sensitivity": SensitivityTangents, "forward_mode": ForwardModeTangents}
+SOLVERS = {"rodas4": Rodas4, "ros34pw2": Ros34PW2, "kvaerno5": Kvaerno5}
+"""Solver names (the keyword form, the CLI's --solver) -> their option classes."""
+ADJOINTS = {"checkpoint": CheckpointAdjoint, "discrete": DiscreteAdjoint}
+"""Adjoint names of the keyword form -> their option classes."""
+TANGENTS = {"sensitivity": SensitivityTangents, "forward_mode": ForwardModeTangents}
+"""Tangent-pass names (the keyword form's tangent_pass) -> their option classes."""
 _DRIVES = ("dynamometer", "prescribed_speed")
 
 OLD_KEYWORDS = {
@@ -342,7 +345,7 @@ def _run_of(old: dict, cycles) -> AbstractRun | None:
         return Transient(cycles=cycles)
     if not old and start is None:
         return None
-    kind = _choice("tangent_pass", old.get("tangent_pass", "sensitivity"), _TANGENTS)
+    kind = _choice("tangent_pass", old.get("tangent_pass", "sensitivity"), TANGENTS)
     return Periodic(
         newton_tol=old.get("newton_tol"),
         max_newton=old.get("max_newton", 30),
@@ -359,7 +362,7 @@ def _float_or_none(value):
 def _solver_of(old: dict) -> AbstractSolver | None:
     if not old:
         return None
-    kind = _choice("solver", old.get("solver", "rodas4"), _SOLVERS)
+    kind = _choice("solver", old.get("solver", "rodas4"), SOLVERS)
     fields = {k: old[k] for k in ("rtol", "atol", "max_steps") if k in old}
     age = old.get("jacobian_age", 1)
     if kind is Ros34PW2:
@@ -384,7 +387,7 @@ def _model_of(old: dict) -> Model | None:
 def _adjoint_of(old: dict) -> AbstractAdjoint | None:
     if not old:
         return None
-    kind = _choice("adjoint", old.get("adjoint", "checkpoint"), _ADJOINTS)
+    kind = _choice("adjoint", old.get("adjoint", "checkpoint"), ADJOINTS)
     if kind is DiscreteAdjoint:
         if old.get("checkpoints") is not None:
             raise ValueError("checkpoints: allowed with adjoint='checkpoint' only")

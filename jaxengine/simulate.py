@@ -22,13 +22,13 @@ from .numerics.cycle import PERIODIC_TOL_OVER_RTOL, Numerics, periodic_size, res
 from .numerics.diagnose import diagnose, last_finite_point
 from .options import (
     OLD_KEYWORDS,
+    SOLVERS,
     AbstractAdjoint,
     AbstractRun,
     AbstractSolver,
     CheckpointAdjoint,
     DiscreteAdjoint,
     ForwardModeTangents,
-    Kvaerno5,
     Model,
     Output,
     Periodic,
@@ -48,7 +48,7 @@ _FAMILIES = {
     "adjoint": (AbstractAdjoint, CheckpointAdjoint, "CheckpointAdjoint(...) or DiscreteAdjoint()"),
     "output": (Output, Output, "Output(...)"),
 }
-_SOLVER_NAMES = {Rodas4: "rodas4", Ros34PW2: "ros34pw2", Kvaerno5: "kvaerno5"}
+_SOLVER_NAMES = {kind: name for name, kind in SOLVERS.items()}
 
 
 def mechanism_of(engine: Engine, model: Model | None = None) -> Mechanism:

@@ -240,15 +240,6 @@ def vector_field(phi, y, args):
     )
 
 
-SOLVERS = ("rodas4", "ros34pw2", "kvaerno5")
-
-
-TANGENT_PASSES = ("sensitivity", "forward_mode")
-
-
-ADJOINTS = ("checkpoint", "discrete")
-
-
 def tangent_pass_of(numerics: Numerics) -> str:
     """The periodic gradient's tangent pass: `numerics.tangent_pass`, or by default
     "sensitivity" (ROS34PW2 steps carrying the tangents, their error controlled with the
@@ -267,7 +258,7 @@ def _solver(name: str, layout: Layout, jacobian_age: int = 1):
     if name == "kvaerno5":
         root_finder = diffrax.with_stepsize_controller_tols(optx.Newton)()
         return diffrax.Kvaerno5(root_finder=root_finder)
-    raise ValueError(f"solver={name!r}: allowed {SOLVERS}")
+    raise ValueError(f"solver={name!r}: allowed rodas4, ros34pw2, kvaerno5")
 
 
 def vector_field_from_start(t, y, args):
